@@ -69,29 +69,51 @@ State order of the assembled systems: ``[xi, xi', x_a, x_act, x_c]``.
 
 Closed-loop flutter
 -------------------
-:func:`app.numerics.flutter.flutter_search` assembles Eq. 14 itself from the
-fields of an :class:`AeroelasticSystem` (its type is checked, and its
-crossing refinement uses the exact ``dA/dq`` of the open-loop matrix), so it
-cannot be handed a closed-loop matrix.  :func:`closed_loop_flutter` is a
-separate root-locus tracker on :func:`closed_loop_state_matrix` that returns
+:func:`closed_loop_flutter` and :func:`closed_loop_flutter_sweep` run the
+trackers of :mod:`app.numerics.flutter` on the closed-loop matrix (stacked
+over flight conditions and structural variations by :func:`_closed_matrix`,
+its ``q``-derivative for the Newton location by complex step).  They return
 the same public records (:class:`~app.numerics.flutter.FlutterResult`,
 :class:`~app.numerics.flutter.Crossing`,
-:class:`~app.numerics.flutter.RootLocus`), with branches named
+:class:`~app.numerics.flutter.RootLocus`,
+:class:`~app.numerics.flutter.FlutterSweepResult`), with branches named
 ``structural``, ``lag``, ``actuator`` or ``controller`` by their ``q = 0``
-roots.
+roots.  Identical actuators fed one command keep the poles of their
+uncontrollable difference modes at every ``q``; the tracker treats such
+stationary roots as nobody's competitor.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 import scipy.linalg
 import scipy.signal
 from scipy.optimize import linear_sum_assignment
 
-from .flutter import BranchInfo, Crossing, FlutterResult, RootLocus
-from .statespace import AeroelasticSystem, aeroelastic_state_matrix, input_matrices, structural_roots
+from .flutter import (
+    _N_POINTS,
+    _N_POINTS_SWEEP,
+    BranchInfo,
+    FlutterResult,
+    FlutterSweepResult,
+    _Batch,
+    _check_counts,
+    _crossings_on_locus,
+    _dcoeffs,
+    _identify,
+    _identify_batch,
+    _k_range,
+    _locus,
+    _q_bounds,
+    _Sweep,
+    _sweep_from_args,
+    _sweep_inputs,
+    _sweep_parallel,
+)
+from .statespace import AeroelasticSystem, _aero
 
 __all__ = [
     "Actuator",
@@ -100,6 +122,7 @@ __all__ = [
     "Sensor",
     "actuator",
     "closed_loop_flutter",
+    "closed_loop_flutter_sweep",
     "closed_loop_state_matrix",
     "closed_loop_system",
     "compensator",
@@ -567,65 +590,130 @@ def _flight(q, V, name_q="q", name_V="V"):
     return q1, np.broadcast_to(V1, q1.shape), q.ndim == 0
 
 
-def _plant(system, ctx, q: float, V: float):
-    """``A_p`` and input blocks ``B_c3 (N, 3 n_c)``, ``B_g3 (N, 3 n_g)`` of the Eq. 14 plant."""
-    s = system
-    A_p = aeroelastic_state_matrix(s.GM, s.GB, s.GK, s.A0, s.A1, s.A2, s.D, s.E, s.R, q, V, s.b)
-    B = input_matrices(s.GM, s.A0, s.A1, s.A2, s.D, s.E, s.R, q, V, s.b, M_c=ctx["Mx"])
-    n_x = s.A0.shape[1] - s.n
-    n_c = ctx["n_c"]
+def _aero_parts(system):
+    """The Eq. 13 arrays ``(A0, A1, A2, D, E, R)`` of a validated system."""
+    return system.A0, system.A1, system.A2, system.D, system.E, system.R
+
+
+def _plant_stack(aero, GM, GB, GK, Mx, q, c1, c2, vb):
+    """Eq. 14 plant ``A_p`` and its input matrix ``B_u`` for a stack of cases.
+
+    ``aero = (A0, A1, A2, D, E, R)`` is the shared Eq. 13 model; ``GM, GB,
+    GK`` (``bs + (n, n)``), the inertial coupling ``Mx`` (``bs + (n,
+    n_x)``, Eq. 11, zero for gust columns) and the flight coefficients
+    ``q, c1 = q b / V, c2 = q b^2 / V^2, vb = V / b`` (shape ``bs``)
+    broadcast against each other.  Complex coefficients (a complex-step
+    derivative) pass through.  Returns ``A_p`` (``bs + (N_p, N_p)``, as
+    :func:`~app.numerics.statespace.aeroelastic_state_matrix`) and ``B_u``
+    (``bs + (N_p, 3 n_x)``, columns ``[u, u', u'']`` as
+    :func:`~app.numerics.statespace.input_matrices`).
+    """
+    A0, A1, A2, D, E, R = aero
+    n = GM.shape[-1]
+    m, n_x = R.size, A0.shape[1] - n
+    Np = 2 * n + m
+    qe, c1e, c2e, vbe = (np.asarray(x)[..., None, None] for x in (q, c1, c2, vb))
+    Mbar = GM + c2e * A2[:, :n]  # Eq. 14, M_bar
+    blocks = [GK + qe * A0[:, :n], GB + c1e * A1[:, :n], qe * D,
+              qe * A0[:, n:], c1e * A1[:, n:], c2e * A2[:, n:] + Mx]
+    bs = np.broadcast_shapes(Mbar.shape[:-2], *(x.shape[:-2] for x in blocks))
+    rhs = np.concatenate([np.broadcast_to(x, bs + x.shape[-2:]) for x in blocks], axis=-1)
+    try:
+        S = np.linalg.solve(np.broadcast_to(Mbar, bs + (n, n)), rhs)
+    except np.linalg.LinAlgError as exc:
+        raise ValueError("GM: M_bar = GM + q b^2/V^2 A2 is singular") from exc
+    A_p = np.zeros(bs + (Np, Np), S.dtype)
+    A_p[..., :n, n:2 * n] = np.eye(n)
+    A_p[..., n:2 * n, :] = -S[..., :Np]
+    A_p[..., 2 * n:, n:2 * n] = E[:, :n]
+    A_p[..., 2 * n:, 2 * n:] = vbe * np.diag(R)
+    B_u = np.zeros(bs + (Np, 3 * n_x), S.dtype)
+    B_u[..., n:2 * n, :] = -S[..., Np:]
+    B_u[..., 2 * n:, n_x:2 * n_x] = E[:, n:]
+    return A_p, B_u
+
+
+def _open_loop_stack(ctx, A_p, B_u):
+    """Plant in series with the actuators, stacked: inputs ``[delta_c; w_g3]``, outputs ``y``."""
+    n, n_c, n_g = ctx["n"], ctx["n_c"], ctx["n_g"]
+    n_x = n_c + n_g
     cols_c = np.concatenate([j * n_x + np.arange(n_c) for j in range(3)])
-    cols_g = np.concatenate([j * n_x + n_c + np.arange(ctx["n_g"]) for j in range(3)])
-    return A_p, B[:, cols_c], B[:, cols_g]
-
-
-def _open_loop(system, ctx, q: float, V: float):
-    """Plant in series with the actuators: inputs ``[delta_c; w_g3]``, outputs ``y``."""
-    n = ctx["n"]
-    A_p, Bc3, Bg3 = _plant(system, ctx, q, V)
+    cols_g = np.concatenate([j * n_x + n_c + np.arange(n_g) for j in range(3)])
+    Bc3, Bg3 = B_u[..., cols_c], B_u[..., cols_g]
     A_a, B_a, C_a, D_a = ctx["act"]
-    Np, Na = A_p.shape[0], A_a.shape[0]
-    n_c, n_g3 = ctx["n_c"], Bg3.shape[1]
-    A = np.zeros((Np + Na, Np + Na))
-    A[:Np, :Np] = A_p
-    A[:Np, Np:] = Bc3 @ C_a
-    A[Np:, Np:] = A_a
-    B = np.zeros((Np + Na, n_c + n_g3))
-    B[:Np, :n_c] = Bc3 @ D_a
-    B[:Np, n_c:] = Bg3
-    B[Np:, :n_c] = B_a
+    bs = A_p.shape[:-2]
+    Np, Na = A_p.shape[-1], A_a.shape[0]
+    A = np.zeros(bs + (Np + Na, Np + Na), A_p.dtype)
+    A[..., :Np, :Np] = A_p
+    A[..., :Np, Np:] = Bc3 @ C_a
+    A[..., Np:, Np:] = A_a
+    B = np.zeros(bs + (Np + Na, n_c + 3 * n_g), A_p.dtype)
+    B[..., :Np, :n_c] = Bc3 @ D_a
+    B[..., :Np, n_c:] = Bg3
+    B[..., Np:, :n_c] = B_a
     C_s = ctx["C_s"]
     # [xi; xi'] are states, xi'' the second block row of the state equation (exact feed-through).
-    C = C_s[:, :2 * n] @ np.eye(2 * n, Np + Na) + C_s[:, 2 * n:] @ A[n:2 * n]
-    D = C_s[:, 2 * n:] @ B[n:2 * n]
+    C = C_s[:, :2 * n] @ np.eye(2 * n, Np + Na) + C_s[:, 2 * n:] @ A[..., n:2 * n, :]
+    D = C_s[:, 2 * n:] @ B[..., n:2 * n, :]
     return A, B, C, D
 
 
-def _close(A, B, C, D, n_c: int, law: ControlLaw):
-    """Positive feedback ``delta_c = K(s) y + r`` around ``(A, B, C, D)`` (first ``n_c`` inputs)."""
-    Ac, Bc, Cc, Dc = law.A_c, law.B_c, law.C_c, law.D_c
-    B1, B2 = B[:, :n_c], B[:, n_c:]
-    D1, D2 = D[:, :n_c], D[:, n_c:]
+def _coefficients(q, V, b):
+    q, V = np.asarray(q, dtype=float), np.asarray(V, dtype=float)
+    return q * b / V, q * b * b / V**2, V / b
+
+
+def _open_loop(system, ctx, q: float, V: float):
+    """Plant in series with the actuators at one flight condition: inputs ``[delta_c; w_g3]``, outputs ``y``."""
+    s = system
+    c1, c2, vb = _coefficients(q, V, s.b)
+    A_p, B_u = _plant_stack(_aero_parts(s), s.GM, s.GB, s.GK, ctx["Mx"], np.float64(q), c1, c2, vb)
+    return _open_loop_stack(ctx, A_p, B_u)
+
+
+def _law_arrays(law: ControlLaw):
+    return law.A_c, law.B_c, law.C_c, law.D_c
+
+
+def _close(A, B, C, D, n_c: int, law):
+    """Positive feedback ``delta_c = K(s) y + r`` around ``(A, B, C, D)`` (first ``n_c`` inputs).
+
+    ``law`` is a :class:`ControlLaw` or its ``(A_c, B_c, C_c, D_c)``; every
+    array may carry leading stack axes, broadcast against each other.
+    """
+    Ac, Bc, Cc, Dc = _law_arrays(law) if isinstance(law, ControlLaw) else law
+    B1, B2 = B[..., :n_c], B[..., n_c:]
+    D1, D2 = D[..., :n_c], D[..., n_c:]
     Delta = np.eye(n_c) - Dc @ D1
     try:
         Di = np.linalg.inv(Delta)
     except np.linalg.LinAlgError as exc:
         raise ValueError("law: I - D_c D_yu is singular, the algebraic loop through the feed-through is ill-posed") from exc
     KuX, Kuc, Kuw, Kur = Di @ Dc @ C, Di @ Cc, Di @ Dc @ D2, Di
-    Nx, Nc = A.shape[0], Ac.shape[0]
-    Acl = np.zeros((Nx + Nc, Nx + Nc))
-    Acl[:Nx, :Nx] = A + B1 @ KuX
-    Acl[:Nx, Nx:] = B1 @ Kuc
-    Acl[Nx:, :Nx] = Bc @ (C + D1 @ KuX)
-    Acl[Nx:, Nx:] = Ac + Bc @ D1 @ Kuc
-    Bcl = np.zeros((Nx + Nc, B.shape[1]))
-    Bcl[:Nx, :n_c] = B1 @ Kur
-    Bcl[:Nx, n_c:] = B2 + B1 @ Kuw
-    Bcl[Nx:, :n_c] = Bc @ D1 @ Kur
-    Bcl[Nx:, n_c:] = Bc @ (D2 + D1 @ Kuw)
-    Ccl = np.concatenate([C + D1 @ KuX, D1 @ Kuc], axis=1)
-    Dcl = np.concatenate([D1 @ Kur, D2 + D1 @ Kuw], axis=1)
+    Nx, Nc = A.shape[-1], Ac.shape[-1]
+    bs = np.broadcast_shapes(A.shape[:-2], KuX.shape[:-2], Ac.shape[:-2], Bc.shape[:-2])
+    dt = np.result_type(A, KuX, Ac)
+    Acl = np.zeros(bs + (Nx + Nc, Nx + Nc), dt)
+    Acl[..., :Nx, :Nx] = A + B1 @ KuX
+    Acl[..., :Nx, Nx:] = B1 @ Kuc
+    Acl[..., Nx:, :Nx] = Bc @ (C + D1 @ KuX)
+    Acl[..., Nx:, Nx:] = Ac + Bc @ D1 @ Kuc
+    Bcl = np.zeros(bs + (Nx + Nc, B.shape[-1]), dt)
+    Bcl[..., :Nx, :n_c] = B1 @ Kur
+    Bcl[..., :Nx, n_c:] = B2 + B1 @ Kuw
+    Bcl[..., Nx:, :n_c] = Bc @ D1 @ Kur
+    Bcl[..., Nx:, n_c:] = Bc @ (D2 + D1 @ Kuw)
+    Ccl = np.concatenate([np.broadcast_to(C + D1 @ KuX, bs + C.shape[-2:]),
+                          np.broadcast_to(D1 @ Kuc, bs + (C.shape[-2], Nc))], axis=-1)
+    Dcl = np.concatenate([np.broadcast_to(D1 @ Kur, bs + (D.shape[-2], n_c)),
+                          np.broadcast_to(D2 + D1 @ Kuw, bs + D2.shape[-2:])], axis=-1)
     return Acl, Bcl, Ccl, Dcl
+
+
+def _closed_matrix(aero, ctx, law, GM, GB, GK, Mx, q, c1, c2, vb):
+    """Closed-loop system matrix of a stack of cases (shapes as :func:`_plant_stack`)."""
+    A_p, B_u = _plant_stack(aero, GM, GB, GK, Mx, q, c1, c2, vb)
+    return _close(*_open_loop_stack(ctx, A_p, B_u), ctx["n_c"], law)[0]
 
 
 def open_loop_system(system, q, V, actuators, sensors, *, M_cb=None):
@@ -751,8 +839,9 @@ def closed_loop_state_matrix(system, q, V, actuators, sensors, law, *, M_cb=None
     ctx = _setup(system, actuators, sensors, M_cb)
     law = _check_law(law, ctx["n_c"], ctx["C_s"].shape[0])
     q1, V1, scalar = _flight(q, V)
-    out = np.stack([_close(*_open_loop(system, ctx, float(qq), float(vv)), ctx["n_c"], law)[0]
-                    for qq, vv in zip(q1, V1)])
+    c1, c2, vb = _coefficients(q1, V1, system.b)
+    out = _closed_matrix(_aero_parts(system), ctx, _law_arrays(law), system.GM, system.GB, system.GK, ctx["Mx"],
+                         q1, c1, c2, vb)
     return out[0] if scalar else out
 
 
@@ -1145,174 +1234,173 @@ def discrete_gust(t, *, amplitude: float, duration: float, t0: float = 0.0) -> n
 # ---------------------------------------------------------------------------
 # closed-loop flutter search
 # ---------------------------------------------------------------------------
-class _ClosedLoopSweep:
-    """``A_cl(q)`` along a non-matched (fixed ``V``) or matched (fixed ``rho``) sweep."""
+def _flight_coeffs(rho, b, q, V):
+    """``c1 = q b / V, c2 = q b^2 / V^2, vb = V / b`` along the sweep (matched: finite at ``V = 0``)."""
+    if rho is not None:
+        return 0.5 * rho * V * b, np.full(np.shape(q), 0.5 * rho * b * b), V / b
+    return q * b / V, q * b * b / V**2, V / b
 
-    def __init__(self, system, ctx, law, V_fixed, rho):
-        self.system, self.ctx, self.law = system, ctx, law
-        self.V_fixed, self.rho = V_fixed, rho
-        self._cache: dict[float, np.ndarray] = {}
-        self.n_eig = 0
 
-    def V(self, q: float) -> float:
+def _complex_step(build, q, c1, c2, vb, dc1, dc2, dvb):
+    """``A`` and ``dA/dq`` along the sweep from one complex evaluation of ``build(q, c1, c2, vb)``.
+
+    The closed-loop matrix is analytic in the flight coefficients (sums,
+    products, solves and inverses), so ``A(q + i h) = A + i h A' + O(h^2)``
+    gives the derivative to round-off, with no difference cancellation.
+    """
+    h = 1e-20 * np.maximum(np.abs(q), 1.0)
+    Z = build(q + 1j * h, c1 + 1j * h * dc1, c2 + 1j * h * dc2, vb + 1j * h * dvb)
+    return np.ascontiguousarray(Z.real), Z.imag / h[:, None, None]
+
+
+def _assign_roots(ref: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Per row, the column of ``w`` that carries each root of ``ref``, shape (E, N).
+
+    Nearest root on the scale of the reference root (floored near 0); rows
+    where that is not one-to-one get the optimal assignment.
+    """
+    mag = np.abs(ref)
+    scale = np.maximum(mag, 1e-3 * np.maximum(mag.max(axis=1, keepdims=True), 1e-300))
+    C = np.abs(ref[:, :, None] - w[:, None, :]) / scale[:, :, None]
+    j = C.argmin(axis=2)
+    for e in np.flatnonzero(~np.all(np.sort(j, axis=1) == np.arange(w.shape[1]), axis=1)):
+        r, c = linear_sum_assignment(C[e])
+        j[e, r] = c
+    return j
+
+
+def _extra_poles(ctx, law: ControlLaw):
+    """Open-loop actuator and controller poles with their branch kinds."""
+    acts = np.concatenate([a.poles for a in ctx["acts"]]).astype(complex)
+    ctrl = np.linalg.eigvals(law.A_c).astype(complex) if law.n_states else np.zeros(0, complex)
+    return np.concatenate([acts, ctrl]), ["actuator"] * acts.size + ["controller"] * ctrl.size
+
+
+@dataclass
+class _ClosedLoopSweep(_Sweep):
+    """The closed-loop matrix along a flight-condition sweep, in the interface of the open-loop tracker.
+
+    :mod:`app.numerics.flutter` tracks it, locates its crossings (Newton
+    with the complex-step ``dA/dq``) and names its branches through
+    :meth:`identify`: the open-loop structural and lag names of Eq. 14 plus
+    the actuator and controller poles, carried over to the closed-loop roots
+    at the reference point by nearest-root assignment.
+    """
+
+    ctx: dict = field(default_factory=dict)
+    law: ControlLaw | None = None
+    method: ClassVar[str] = "closed-loop state-space"
+
+    @property
+    def N(self) -> int:
+        return self.system.n_states + self.ctx["act"][0].shape[0] + self.law.n_states
+
+    def _build(self, q, c1, c2, vb):
+        s = self.system
+        return _closed_matrix(_aero_parts(s), self.ctx, _law_arrays(self.law), s.GM, s.GB, s.GK, self.ctx["Mx"],
+                              q, c1, c2, vb)
+
+    def matrices(self, q) -> np.ndarray:
+        q = np.atleast_1d(np.asarray(q, dtype=float))
+        return self._build(q, *_flight_coeffs(self.rho, self.system.b, q, self.V(q)))
+
+    def paired(self, idx, q):
+        return self.matrices(q)
+
+    def paired_d(self, idx, q):
+        q = np.atleast_1d(np.asarray(q, dtype=float))
+        V, b = self.V(q), self.system.b
+        return _complex_step(self._build, q, *_flight_coeffs(self.rho, b, q, V), *_dcoeffs(self.rho, b, V))
+
+    def identify(self, q_ref: float, w: np.ndarray):
+        ol = _Sweep(self.system, self.V_fixed, self.rho)
+        w_ol = ol.eigvals(np.array([q_ref]))[0]
+        infos_ol, order_ol, _ = _identify(ol, q_ref, w_ol)
+        extra, kinds = _extra_poles(self.ctx, self.law)
+        col = _assign_roots(np.concatenate([w_ol[order_ol], extra])[None], w[None])[0]
+        infos = [BranchInfo(j, i.kind, i.mode, i.lag, complex(w[col[j]]), i.omega0, i.upper)
+                 for j, i in enumerate(infos_ol)]
+        for kind, p in zip(kinds, extra):
+            j = len(infos)
+            infos.append(BranchInfo(j, kind, None, None, complex(w[col[j]]), float(abs(p)), bool(p.imag >= 0)))
+        origin = None
         if self.rho is not None:
-            return float(np.sqrt(2.0 * max(q, 0.0) / self.rho))
-        return float(self.V_fixed)
-
-    def t(self, q: float) -> float:
-        return self.V(q) if self.rho is not None else q
-
-    def q_of_t(self, t: float) -> float:
-        return 0.5 * self.rho * t * t if self.rho is not None else t
-
-    def matrix(self, q: float) -> np.ndarray:
-        return _close(*_open_loop(self.system, self.ctx, q, self.V(q)), self.ctx["n_c"], self.law)[0]
-
-    def eig(self, q: float) -> np.ndarray:
-        if q not in self._cache:
-            self._cache[q] = np.linalg.eigvals(self.matrix(q))
-            self.n_eig += 1
-        return self._cache[q]
+            z = np.zeros(1)
+            w0 = np.linalg.eigvals(self._build(z, z, np.full(1, 0.5 * self.rho * self.system.b ** 2), z))[0]
+            origin = w0[_assign_roots(w[None], w0[None])[0]]
+        return infos, col, origin
 
 
-def _reference_roots(sweep: _ClosedLoopSweep, q0: float):
-    """Open-loop roots at ``q0`` with a kind label each (names the closed-loop branches)."""
-    sys_, ctx = sweep.system, sweep.ctx
-    n = sys_.n
-    s_struct = structural_roots(sys_.GM, sys_.GB, sys_.GK)
-    lags = (sweep.V(q0) / sys_.b) * sys_.R
-    acts = np.concatenate([a.poles for a in ctx["acts"]]) if ctx["acts"] else np.zeros(0)
-    ctrl = np.linalg.eigvals(sweep.law.A_c) if sweep.law.n_states else np.zeros(0)
-    roots = np.concatenate([s_struct, lags, acts, ctrl]).astype(complex)
-    kinds = ["structural"] * (2 * n) + ["lag"] * lags.size + ["actuator"] * acts.size + ["controller"] * ctrl.size
-    # Mode numbers: the structural roots taken two by two in ascending |root|.
-    upper = np.zeros(2 * n, bool)
-    mode = np.zeros(2 * n, int)
-    order = np.lexsort((-s_struct.imag, np.abs(s_struct)))
-    for m_, (i, j) in enumerate(order.reshape(n, 2)):
-        hi = i if (s_struct[i].imag, s_struct[i].real) >= (s_struct[j].imag, s_struct[j].real) else j
-        mode[i] = mode[j] = m_ + 1
-        upper[hi] = True
-    return roots, kinds, mode, upper
+@dataclass
+class _ClosedLoopBatch(_Batch):
+    """Closed-loop matrices of many structural variations (and their laws), for :func:`flutter_sweep`'s core.
 
+    Branch columns are those of the open-loop batch (structural pairs by
+    mode, then lags) followed by the actuator and controller poles.
+    """
 
-def _name_branches(sweep, W0, q0):
-    roots, kinds, mode, upper = _reference_roots(sweep, q0)
-    scale = np.maximum(np.abs(roots), 1e-3 * max(np.abs(roots).max(initial=1.0), 1e-300))
-    C = np.abs(W0[:, None] - roots[None, :]) / scale[None, :]
-    if C.shape[0] != C.shape[1]:
-        raise ValueError("system: closed-loop state count does not match the open-loop parts")
-    r, c = linear_sum_assignment(C)
-    infos = []
-    n2 = 2 * sweep.system.n
-    for j in range(W0.size):
-        e = int(c[np.flatnonzero(r == j)[0]])
-        kind = kinds[e]
-        infos.append(BranchInfo(
-            j, kind, int(mode[e]) if kind == "structural" else None, e - n2 if kind == "lag" else None,
-            complex(W0[j]), float(abs(roots[e])),
-            bool(upper[e]) if kind == "structural" else bool(roots[e].imag >= 0),
-        ))
-    return infos
+    aero: tuple = ()
+    ctx: dict = field(default_factory=dict)
+    Mx: np.ndarray | None = None  # (N_var, n, n_x) inertial coupling of the input columns (Eq. 11)
+    law: tuple = ()  # (A_c, B_c, C_c, D_c), each (N_var, ...)
+    poles: np.ndarray | None = None  # (N_var, n_act + n_k) open-loop actuator and controller poles
 
+    @property
+    def N(self) -> int:
+        return 2 * self.n + self.R.size + self.poles.shape[1]
 
-def _match(prev_pred, w):
-    """Assignment of the roots ``w`` to predicted branch positions, and its clarity."""
-    C = np.abs(prev_pred[:, None] - w[None, :])
-    r, c = linear_sum_assignment(C)
-    perm = np.empty(w.size, int)
-    perm[r] = c
-    d = C[np.arange(w.size), perm]
-    # Distance of each assigned root to its nearest other root: the local spacing.
-    D = np.abs(w[:, None] - w[None, :])
-    np.fill_diagonal(D, np.inf)
-    sep = D.min(axis=1)[perm] if w.size > 1 else np.full(w.size, np.inf)
-    return perm, d / np.maximum(sep, 1e-300)
+    def _at(self, sel, q, c1, c2, vb):
+        law = tuple(x[sel] for x in self.law)
+        return _closed_matrix(self.aero, self.ctx, law, self.GM[sel], self.GB[sel], self.GK[sel], self.Mx[sel],
+                              q, c1, c2, vb)
 
+    def grid(self, q):
+        q = np.asarray(q, dtype=float)
+        return self._at((slice(None), None), q, *self._coeffs(q))
 
-def _track(sweep: _ClosedLoopSweep, t_grid: np.ndarray, max_points: int):
-    ts = list(t_grid)
-    W = [sweep.eig(sweep.q_of_t(ts[0]))]
-    # A coalescence on the real axis stays ambiguous at any step (square-root branch
-    # point); below this step the assignment is accepted and counted as unresolved.
-    min_dt = 1e-5 * max(abs(ts[-1] - ts[0]), 1e-300)
-    unresolved = 0
-    i = 0
-    while i < len(ts) - 1:
-        t0, t1 = ts[i], ts[i + 1]
-        if i >= 1:
-            pred = W[i] + (W[i] - W[i - 1]) * (t1 - t0) / (t0 - ts[i - 1])
-        else:
-            pred = W[i]
-        w = sweep.eig(sweep.q_of_t(t1))
-        perm, ratio = _match(pred, w)
-        if np.any(ratio > 0.25):
-            if len(ts) < max_points and t1 - t0 > min_dt:
-                ts.insert(i + 1, 0.5 * (t0 + t1))
-                continue
-            unresolved += 1
-        W.append(w[perm])
-        i += 1
-    return np.asarray(ts), np.asarray(W), unresolved
+    def pairs(self, var, q):
+        q = np.asarray(q, dtype=float)
+        return self._at(var, q, *self._coeffs(q))
 
+    def pairs_d(self, var, q):
+        q = np.asarray(q, dtype=float)
 
-def _locate(sweep, qa, qb, la, lb, q_rtol):
-    """Crossing of ``Re = 0`` by the branch through ``la`` (at ``qa``) and ``lb`` (at ``qb``)."""
-    fa, fb = la.real, lb.real
-    side = 0
-    lam = lb
-    for _ in range(200):
-        if abs(qb - qa) <= q_rtol * max(abs(qa), abs(qb), 1e-300):
-            break
-        qc = (qa * fb - qb * fa) / (fb - fa) if fb != fa else 0.5 * (qa + qb)
-        if not (min(qa, qb) < qc < max(qa, qb)):
-            qc = 0.5 * (qa + qb)
-        pred = la + (lb - la) * (qc - qa) / (qb - qa)
-        w = sweep.eig(qc)
-        lam = w[np.argmin(np.abs(w - pred))]
-        fc = lam.real
-        if fc == 0.0:
-            return qc, lam
-        if np.sign(fc) == np.sign(fb):
-            qb, lb, fb = qc, lam, fc
-            if side == -1:
-                fa *= 0.5
-            side = -1
-        else:
-            qa, la, fa = qc, lam, fc
-            if side == 1:
-                fb *= 0.5
-            side = 1
-    # Report the unstable-side end so the crossing root sits on or just past the axis.
-    q_end, l_end = (qa, la) if la.real >= lb.real else (qb, lb)
-    return q_end, l_end
+        def build(q_, c1, c2, vb):
+            return self._at(var, q_, c1, c2, vb)
 
+        return _complex_step(build, q, *self._coeffs(q), *_dcoeffs(self.rho, self.b, self.V(q)))
 
-def _root_and_slope(sweep, qc, lam, q_scale):
-    """Root refined at ``qc``, its eigenvector and ``d Re(lambda)/dq`` (first-order perturbation)."""
-    A = sweep.matrix(qc)
-    ev, vl, vr = scipy.linalg.eig(A, left=True, right=True)
-    j = int(np.argmin(np.abs(ev - lam)))
-    h = 1e-6 * max(qc, q_scale)
-    lo = max(qc - h, 0.0 if sweep.rho is None else 0.5 * qc)
-    dA = (sweep.matrix(qc + h) - sweep.matrix(lo)) / (qc + h - lo)
-    x, y = vr[:, j], vl[:, j]
-    dl = (y.conj() @ dA @ x) / (y.conj() @ x)
-    return complex(ev[j]), x, float(dl.real)
+    def subset(self, sl) -> "_ClosedLoopBatch":
+        return _ClosedLoopBatch(self.GM[sl], self.GB[sl], self.GK[sl], self.A0s, self.A1s, self.A2s, self.D, self.Es,
+                                self.R, self.b, self.V_fixed, self.rho, aero=self.aero, ctx=self.ctx, Mx=self.Mx[sl],
+                                law=tuple(x[sl] for x in self.law), poles=self.poles[sl])
+
+    def identify(self, q_ref: float) -> np.ndarray:
+        ref = np.concatenate([_identify_batch(self, q_ref)[0], self.poles], axis=1)
+        W = np.linalg.eigvals(self.grid(np.array([q_ref])))[:, 0]
+        return np.take_along_axis(W, _assign_roots(ref, W), axis=1)
+
+    def origin(self, W0: np.ndarray) -> np.ndarray:
+        z = np.zeros(1)
+        A = self._at((slice(None), None), z, z, np.full(1, 0.5 * self.rho * self.b ** 2), z)[:, 0]
+        w0 = np.linalg.eigvals(A)
+        return np.take_along_axis(w0, _assign_roots(W0, w0), axis=1)
 
 
 def closed_loop_flutter(system, actuators, sensors, law, q_range=None, *, V_range=None,
                         condition: str = "nonmatched", V=None, rho=None, M_cb=None,
-                        n_points: int = 41, max_points: int | None = None,
+                        n_points: int = _N_POINTS, max_points: int | None = None,
                         q_rtol: float = 1e-8) -> FlutterResult:
     """Closed-loop flutter and divergence: every crossing of the imaginary axis.
 
-    Tracks the roots of :func:`closed_loop_state_matrix` from ``q = 0``
-    (matched: a tiny ``q``) to the top of the range, splitting steps whose
-    root assignment is ambiguous, and locates every sign change of a
-    branch's real part by regula falsi (Illinois) on that branch to
-    ``|dq| / q <= q_rtol``.  Closed loops may have several crossings (the
-    paper's decoupled closed-loop case has two).
+    The open-loop search of :func:`app.numerics.flutter.flutter_search` on
+    :func:`closed_loop_state_matrix`: the root locus is tracked from
+    ``q = 0`` (matched: a tiny ``q``) with stacked eigenvalues, quadratic
+    branch predictions and the close-pair resolution, unclear steps split;
+    every sign change of a branch's real part is located by safeguarded
+    Newton iterations with the exact eigenvalue derivative (the matrix
+    derivative by complex step) to ``|dq| / q <= q_rtol``.  Closed loops may
+    have several crossings (the paper's decoupled closed-loop case has two).
 
     Parameters
     ----------
@@ -1362,91 +1450,101 @@ def closed_loop_flutter(system, actuators, sensors, law, q_range=None, *, V_rang
     """
     ctx = _setup(system, actuators, sensors, M_cb)
     law = _check_law(law, ctx["n_c"], ctx["C_s"].shape[0])
-    if condition == "nonmatched":
-        if V is None:
-            raise ValueError("V: the airspeed is required for condition='nonmatched'")
-        Vf = float(V)
-        if not np.isfinite(Vf) or Vf <= 0.0:
-            raise ValueError(f"V: must be positive and finite, got {V}")
-        sweep = _ClosedLoopSweep(system, ctx, law, Vf, None)
-    elif condition == "matched":
-        if rho is None:
-            raise ValueError("rho: the density is required for condition='matched'")
-        r = float(rho)
-        if not np.isfinite(r) or r <= 0.0:
-            raise ValueError(f"rho: must be positive and finite, got {rho}")
-        sweep = _ClosedLoopSweep(system, ctx, law, None, r)
-    else:
-        raise ValueError(f"condition: must be 'nonmatched' or 'matched', got {condition!r}")
-    if (q_range is None) == (V_range is None):
-        raise ValueError("q_range, V_range: give exactly one of them")
-    rng, rname = (q_range, "q_range") if q_range is not None else (V_range, "V_range")
-    try:
-        lo, hi = (float(x) for x in rng)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{rname}: must be a (low, high) pair of numbers") from exc
-    if not (np.isfinite(lo) and np.isfinite(hi)) or lo < 0.0 or hi <= lo:
-        raise ValueError(f"{rname}: need 0 <= low < high (finite), got {rng}")
-    if V_range is not None:
-        if sweep.rho is None:
-            raise ValueError("V_range: only meaningful for condition='matched'; give q_range")
-        lo, hi = 0.5 * sweep.rho * lo * lo, 0.5 * sweep.rho * hi * hi
-    if int(n_points) != n_points or n_points < 3:
-        raise ValueError(f"n_points: must be an integer >= 3, got {n_points}")
+    base = _sweep_from_args(system, condition, V, rho)
+    sweep = _ClosedLoopSweep(system, base.V_fixed, base.rho, ctx=ctx, law=law)
+    q_lo, q_hi = _q_bounds(sweep, q_range, V_range)
     max_points = 20 * int(n_points) if max_points is None else max_points
-    if int(max_points) != max_points or max_points < n_points:
-        raise ValueError(f"max_points: must be an integer >= n_points, got {max_points}")
-    if not (0.0 < float(q_rtol) < 1e-1):
-        raise ValueError(f"q_rtol: must lie in (0, 0.1), got {q_rtol}")
+    _check_counts(n_points, max_points, q_rtol)
+    locus, W, idx = _locus(sweep, q_lo, q_hi, int(n_points), int(max_points))
+    valid, spurious = _crossings_on_locus(sweep, locus, W, idx, q_lo, q_hi, float(q_rtol))
+    return FlutterResult(crossings=valid, spurious=spurious, root_locus=locus)
 
-    q_start = 0.0 if sweep.rho is None else 1e-8 * hi
-    t_grid = np.linspace(sweep.t(q_start), sweep.t(hi), int(n_points))
-    if lo > 0.0:
-        # A grid point at the bottom of the range keeps a crossing at q_lo bracketed inside it.
-        t_grid = np.unique(np.append(t_grid, sweep.t(lo)))
-    ts, W, unresolved = _track(sweep, t_grid, int(max_points))
-    qs = np.array([sweep.q_of_t(t) for t in ts])
-    infos = _name_branches(sweep, W[0], qs[0])
-    Vs = np.array([sweep.V(q) for q in qs])
-    locus = RootLocus(q=qs, V=Vs, roots=W, branches=tuple(infos), b=system.b, rho=sweep.rho,
-                      unresolved_steps=int(unresolved))
 
-    found = []
-    floor = 1e-9 * np.maximum(np.abs(W).max(axis=1), 1e-300)
-    unstable = W.real > floor[:, None]
-    for j in range(W.shape[1]):
-        for i in np.flatnonzero(unstable[:-1, j] != unstable[1:, j]):
-            la, lb = W[i, j], W[i + 1, j]
-            if la.imag < 0 and lb.imag < 0:
-                continue  # the conjugate partner carries this crossing
-            if qs[i + 1] < lo or qs[i] > hi:
-                continue
-            up = bool(unstable[i + 1, j])
-            qc, lam = _locate(sweep, qs[i], qs[i + 1], la, lb, float(q_rtol))
-            if qc < lo or qc > hi:
-                continue
-            lam, vec, slope = _root_and_slope(sweep, qc, lam, hi)
-            scale = float(np.abs(W[i]).max())
-            divergence = abs(lam.imag) <= 1e-7 * max(scale, 1e-300)
-            if lam.imag < 0:
-                lam = lam.conjugate()
-            Vc = sweep.V(qc)
-            omega = 0.0 if divergence else abs(lam.imag)
-            k = omega * system.b / Vc if Vc > 0 else float("inf")
-            xi = np.abs(vec[:system.n])
-            kr = system.k_range
-            valid = divergence or kr is None or (kr[0] - 1e-12 <= k <= kr[1] + 1e-12)
-            br = infos[j]
-            found.append(Crossing(
-                kind="divergence" if divergence else "flutter",
-                direction="destabilizing" if up else "stabilizing",
-                q=float(qc), V=float(Vc), rho=sweep.rho, omega=float(omega),
-                freq_hz=float(omega / (2.0 * np.pi)), k=float(k),
-                eigenvalue=complex(lam.real, 0.0) if divergence else complex(lam), slope=slope,
-                mode=br.mode, branch_kind=br.kind, branch_omega0=br.omega0,
-                participation=xi / max(xi.max(), 1e-300), valid=bool(valid),
-                method="closed-loop state-space", q_rtol=float(q_rtol),
-            ))
-    found.sort(key=lambda c: c.q)
-    return FlutterResult(crossings=tuple(c for c in found if c.valid),
-                         spurious=tuple(c for c in found if not c.valid), root_locus=locus)
+def closed_loop_flutter_sweep(GM, GB, GK, A0, A1, A2, D, E, R, b, actuators, sensors, law, q_range=None, *,
+                              M_cb=None, V_range=None, condition: str = "nonmatched", V=None, rho=None,
+                              k_range=None, n_points: int = _N_POINTS_SWEEP, q_rtol: float = 1e-6,
+                              workers: int | None = None) -> FlutterSweepResult:
+    """Closed-loop flutter and divergence boundaries of many structural variations at once.
+
+    :func:`app.numerics.flutter.flutter_sweep` on the closed-loop matrices:
+    every variation ``i`` has its own ``GM[i], GB[i], GK[i]`` (Eqs. 16, 17,
+    21), control mass coupling ``M_cb[i]`` (Eq. 11 with ``Delta M_ba``) and,
+    for gain-scheduled laws, its own law; actuators and sensors are shared.
+    Eigenvalues of all variations at all grid points come from stacked
+    calls, tracking is vectorized over the variations and only the crossings
+    that decide each answer are located (Newton with the complex-step
+    ``dA/dq``).  Per variation the answer is the one
+    :func:`closed_loop_flutter` gives.
+
+    Parameters
+    ----------
+    GM, GB, GK : array_like, shape (N_var, n, n) or (n, n)
+        Structural matrices of each variation.
+    A0, A1, A2, D, E, R, b :
+        Shared Eq. 13 approximation (columns ``[modes | controls | gusts]``)
+        and semichord.
+    actuators, sensors :
+        As in :func:`closed_loop_system`.
+    law : ControlLaw or sequence of ControlLaw
+        One law for all variations, or one per variation (equal shapes).
+    q_range, V_range, condition, V, rho, k_range, n_points, q_rtol, workers :
+        As in :func:`~app.numerics.flutter.flutter_sweep`.
+    M_cb : array_like, shape (n, n_c) or (N_var, n, n_c), optional
+        Control mass coupling of the basic modes, shared or per variation.
+
+    Returns
+    -------
+    FlutterSweepResult
+        ``mode`` and ``mode_D`` are -1 for lag, actuator and controller
+        branches.
+
+    Raises
+    ------
+    ValueError
+        As :func:`closed_loop_system` and
+        :func:`~app.numerics.flutter.flutter_sweep`; ``law`` or ``M_cb`` of
+        the wrong count or shape.
+
+    Examples
+    --------
+    >>> GK = np.stack([np.diag([1.0, 4.0]), np.diag([1.0, 6.25])])
+    >>> A0 = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 1.0]])
+    >>> z = np.zeros((2, 3))
+    >>> C_s = sensor_matrix(np.eye(2), [Sensor((0,))])
+    >>> res = closed_loop_flutter_sweep(np.eye(2), 0.02 * np.eye(2), GK, A0, z, z, np.zeros((2, 0)),
+    ...                                 np.zeros((0, 3)), np.zeros(0), 1.0, [actuator([4.0], [1.0, 4.0])],
+    ...                                 C_s, static_law([[0.0]]), (0.0, 5.0), V=1.0)
+    >>> np.round(res.q_F, 4)      # zero gain: the open-loop boundaries
+    array([1.5003, 2.6253])
+    """
+    bt = _sweep_inputs(GM, GB, GK, A0, A1, A2, D, E, R, b, condition, V, rho)
+    nv, n = bt.GM.shape[0], bt.n
+    aero = _aero(A0, A1, A2, D, E, R, n)
+    system0 = AeroelasticSystem(bt.GM[0], bt.GB[0], bt.GK[0], *aero, b=bt.b)
+    n_c = len(actuators) if not isinstance(actuators, Actuator) else 1
+    if M_cb is None:
+        Mc = np.zeros((nv, n, n_c))
+    else:
+        Mc = _real(M_cb, "M_cb")
+        if Mc.ndim == 2:
+            Mc = np.broadcast_to(Mc, (nv,) + Mc.shape)
+        if Mc.shape != (nv, n, n_c):
+            raise ValueError(f"M_cb: shape must be ({n}, {n_c}) or ({nv}, {n}, {n_c}), got {Mc.shape}")
+    # Every non-zero coupling of any variation sets the relative degree the actuators need.
+    ctx = _setup(system0, actuators, sensors, np.abs(Mc).max(axis=0))
+    laws = [law] * nv if isinstance(law, ControlLaw) else list(law)
+    if len(laws) != nv:
+        raise ValueError(f"law: one ControlLaw or one per variation ({nv}), got {len(laws)}")
+    laws = [_check_law(lw, n_c, ctx["C_s"].shape[0]) for lw in laws]
+    if len({lw.n_states for lw in laws}) != 1:
+        raise ValueError("law: the laws of a sweep must have the same number of compensator states")
+    law_arrays = tuple(np.stack([getattr(lw, f) for lw in laws]) for f in ("A_c", "B_c", "C_c", "D_c"))
+    Mx = np.zeros((nv, n, aero[0].shape[1] - n))
+    Mx[:, :, :n_c] = Mc
+    poles = np.stack([_extra_poles(ctx, lw)[0] for lw in laws]) if laws[0].n_states else \
+        np.broadcast_to(_extra_poles(ctx, laws[0])[0], (nv, ctx["act"][0].shape[0]))
+    cb = _ClosedLoopBatch(bt.GM, bt.GB, bt.GK, bt.A0s, bt.A1s, bt.A2s, bt.D, bt.Es, bt.R, bt.b, bt.V_fixed, bt.rho,
+                          aero=aero, ctx=ctx, Mx=Mx, law=law_arrays, poles=poles)
+    q_lo, q_hi = _q_bounds(cb, q_range, V_range)
+    _check_counts(n_points, None, q_rtol)
+    return _sweep_parallel(cb, q_lo, q_hi, _k_range(k_range), int(n_points), float(q_rtol), workers)

@@ -41,7 +41,10 @@ The :class:`Crossing` record is shared with the p-k method
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 import scipy.linalg
@@ -80,6 +83,8 @@ _STEP = 0.5
 #: ... unless the prediction is this much closer than any competitor (a resolved
 #: crossing or a smooth close pass), the only case where such a step is kept.
 _CLOSE = 0.01
+#: Roots closer than this times the largest root magnitude coincide (are interchangeable).
+_COINCIDENT = 1e-9
 #: Default initial grid of the single-case search (steps are refined where needed).
 _N_POINTS = 25
 #: Default grid of the batched sweep; eigenvalue cost per variation scales with it.
@@ -99,8 +104,9 @@ class BranchInfo:
     ----------
     index : int
         Column of the branch in :class:`RootLocus` arrays.
-    kind : {"structural", "lag"}
-        Structural root (from ``GM, GB, GK``) or aerodynamic lag root.
+    kind : {"structural", "lag", "actuator", "controller"}
+        Structural root (from ``GM, GB, GK``), aerodynamic lag root, or (closed
+        loop, :mod:`app.numerics.control`) an actuator or compensator pole.
     mode : int or None
         1-based structural mode number (ascending undamped natural frequency
         of ``GK, GM``); None for lag branches.
@@ -325,6 +331,27 @@ class _Sweep:
     V_fixed: float | None
     rho: float | None
     n_eig: int = field(default=0)
+    method: ClassVar[str] = "state-space"
+
+    @property
+    def N(self) -> int:
+        """Number of states of the tracked matrix."""
+        return self.system.n_states
+
+    def identify(self, q_ref: float, w: np.ndarray):
+        """Branch names of the roots ``w`` at ``q_ref``: ``infos, order`` and the matched ``V = 0`` origin or None.
+
+        ``order[j]`` is the column of ``w`` that starts branch ``j``; the
+        origin (matched flight only) is in the column order of ``w``.
+        """
+        infos, order, is_lag = _identify(self, q_ref, w)
+        origin = None
+        if self.rho is not None:
+            sys_ = self.system
+            origin = np.zeros(w.size, complex)
+            origin[~is_lag] = _origin_roots(sys_.GM, sys_.GB, sys_.GK, sys_.A2[:, :sys_.n], self.rho, sys_.b,
+                                            w[~is_lag])
+        return infos, order, origin
 
     def V(self, q):
         q = np.asarray(q, dtype=float)
@@ -429,12 +456,39 @@ def _sign(re: np.ndarray, floor) -> np.ndarray:
     return np.where(re > floor, 1, np.where(re < -floor, -1, 0))
 
 
+def _coincident(w: np.ndarray) -> np.ndarray:
+    """``C[..., i, j]``: roots ``i`` and ``j`` of ``w`` coincide to round-off (``i == j`` included).
+
+    Repeated roots are common and exact in theory: identical actuators fed
+    by one command keep their poles in the uncontrollable difference
+    modes, Roger's lag roots repeat once per mode.  Such roots are
+    interchangeable, so no assignment among them is ambiguous.
+    """
+    tol = _COINCIDENT * np.maximum(np.abs(w).max(axis=-1), 1e-300)
+    return np.abs(w[..., :, None] - w[..., None, :]) <= tol[..., None, None]
+
+
+#: Skew of the sort key ``Re + _SKEW Im`` that screens rows for close roots (conjugates stay apart).
+_SKEW = 0.7071
+
+
+def _maybe_close(tol: np.ndarray, *ws) -> np.ndarray:
+    """Rows (axis 0) where two roots of ``ws`` together may lie within ``tol``: a necessary condition, cheap.
+
+    ``|w_i - w_j| <= tol`` implies their keys ``Re + _SKEW Im`` differ by at
+    most ``(1 + _SKEW) tol``, so rows whose sorted keys are farther apart
+    need no pairwise distances.
+    """
+    key = np.sort(np.concatenate([w.real + _SKEW * w.imag for w in ws], axis=1), axis=1)
+    return np.any(np.diff(key, axis=1) <= (1.0 + _SKEW) * tol[:, None], axis=1)
+
+
 def _separation(w: np.ndarray) -> np.ndarray:
-    """Distance from each root to the nearest other root of the same set, shape of ``w``."""
+    """Distance from each root to the nearest other root of the same set that it does not coincide with."""
     d = np.abs(w[..., :, None] - w[..., None, :])
-    N = w.shape[-1]
-    d[..., np.arange(N), np.arange(N)] = np.inf
-    return d.min(axis=-1) if N > 1 else np.full(w.shape, np.inf)
+    tol = _COINCIDENT * np.maximum(np.abs(w).max(axis=-1), 1e-300)
+    d[d <= tol[..., None, None]] = np.inf
+    return d.min(axis=-1) if w.shape[-1] > 1 else np.full(w.shape, np.inf)
 
 
 def _extrapolate(T: np.ndarray, Y: np.ndarray, n_hist: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -471,32 +525,123 @@ def _step_match(wa, wb, pred, sep_a, sep_b):
     where the nearest neighbours do not form a permutation.
     """
     E, N = wa.shape
-    D = np.abs(pred[:, :, None] - wb[:, None, :])
-    p = D.argmin(axis=2)
     ee = np.arange(E)[:, None]
     rr = np.arange(N)[None, :]
+    tol = _COINCIDENT * np.maximum(np.maximum(np.abs(wa).max(axis=1), np.abs(wb).max(axis=1)), 1e-300)
+    D = np.abs(pred[:, :, None] - wb[:, None, :])
+    p = D.argmin(axis=2)
     best = D[ee, rr, p]
-    D[ee, rr, p] = np.inf
-    alt = np.minimum(D.min(axis=2), np.take_along_axis(D.min(axis=1), p, axis=1))
+    Dx = D.copy()
+    Dx[ee, rr, p] = np.inf
+    alt_row, alt_arg = Dx.min(axis=2), Dx.argmin(axis=2)
+    alt_col = np.take_along_axis(Dx.min(axis=1), p, axis=1)
+    still_r = np.zeros((E, N), bool)
+    still_c = still_r.copy()
+    close = np.flatnonzero(_maybe_close(tol, wa, wb, pred))
+    if close.size:
+        # Repeated or stationary roots (see _match_repeated).
+        pred = pred.copy()
+        out = _match_repeated(wa[close], wb[close], pred[close], D[close], tol[close])
+        p[close], pred[close], still_r[close], still_c[close] = out[:4]
+        best[close], alt_row[close], alt_col[close], alt_arg[close] = out[4:]
+    moving = ~still_r
+    alt = np.minimum(alt_row, alt_col)
     with np.errstate(divide="ignore", invalid="ignore"):
         r = np.where(alt > 0.0, best / alt, np.where(best > 0.0, np.inf, 0.0))
-    ratio = r.max(axis=1, initial=0.0)
     perm = np.all(np.sort(p, axis=1) == rr, axis=1)
     wbp = np.take_along_axis(wb, p, axis=1)
+    # Real roots cannot pass each other without colliding, and a collision's pair returns
+    # to the axis in the same order (the upper member is the larger real root), so moving
+    # real roots that all stay real in their order along the axis are matched for certain.
+    real_a = moving & (np.abs(wa.imag) <= tol[:, None])
+    real_b = ~still_c & (np.abs(wb.imag) <= tol[:, None])
+    to_real = np.take_along_axis(real_b, p, axis=1)
+    key = np.where(real_a, wa.real, np.inf)
+    srt = np.argsort(key, axis=1, kind="stable")
+    seq = np.take_along_axis(np.where(real_a, wbp.real, np.inf), srt, axis=1)
+    n_real = real_a.sum(axis=1)
+    inside = np.arange(N - 1)[None, :] < (n_real - 1)[:, None]
+    with np.errstate(invalid="ignore"):
+        rising = np.diff(seq, axis=1) >= 0.0
+    ordered = (np.all(real_a == (real_a & to_real), axis=1) & (n_real == real_b.sum(axis=1))
+               & np.all(~inside | rising, axis=1))
+    sure = still_r | (ordered[:, None] & real_a)
+    r = np.where(sure, 0.0, r)
+    ratio = r.max(axis=1, initial=0.0)
     mv = np.abs(wbp - wa)
-    sep = np.minimum(sep_a, np.take_along_axis(sep_b, p, axis=1))
+    ws = np.flatnonzero(still_r.any(axis=1))
+    if ws.size:
+        # The spacing a moving root sees leaves the stationary roots out.
+        def spacing(w, C, out):
+            d = np.abs(w[:, :, None] - w[:, None, :])
+            d[C | out[:, None, :]] = np.inf
+            return d.min(axis=2)
+
+        sep_a, sep_b = sep_a.copy(), sep_b.copy()
+        sep_a[ws] = np.where(moving[ws], spacing(wa[ws], _coincident(wa[ws]), still_r[ws]), sep_a[ws])
+        sep_b[ws] = np.where(~still_c[ws], spacing(wb[ws], _coincident(wb[ws]), still_c[ws]), sep_b[ws])
+    # A root growing by the predicted factor (lag roots from a tiny q_ref grow like V) keeps its
+    # spacing in proportion.
+    with np.errstate(divide="ignore", invalid="ignore"):
+        grow = np.nan_to_num(np.abs(pred) / np.abs(wa), nan=1.0, posinf=1.0)
+    sep = np.minimum(sep_a * np.maximum(grow, 1.0), np.take_along_axis(sep_b, p, axis=1))
     mag = np.abs(wa).max(axis=1, initial=0.0)
     still = mv <= 1e-12 * np.maximum(mag, 1e-300)[:, None]
     with np.errstate(divide="ignore", invalid="ignore"):
-        st = np.where(still, 0.0, mv / sep)
+        st = np.where(still | sure, 0.0, mv / sep)
     # A root moving by more than its spacing is trusted only if its own prediction is sharp.
     step = np.where(r > _CLOSE, st, 0.0).max(axis=1, initial=0.0)
     fl = 1e-9 * np.maximum(mag, 1e-300)[:, None]
     sign = np.any(_sign(wa.real, fl) != _sign(wbp.real, fl), axis=1)
     # Per-root detail for the pair resolution: row ratio, displacement ratio, second-best root.
     with np.errstate(divide="ignore", invalid="ignore"):
-        r_row = np.where(D.min(axis=2) > 0.0, best / D.min(axis=2), np.inf)
-    return p, ratio, step, sign, perm, (r_row, st, D.argmin(axis=2))
+        r_row = np.where(sure, 0.0, np.where(alt_row > 0.0, best / alt_row, np.inf))
+    return p, ratio, step, sign, perm, (r_row, st, alt_arg)
+
+
+def _match_repeated(wa, wb, pred, D, tol):
+    """Nearest-neighbour matching of :func:`_step_match` for rows with repeated or stationary roots.
+
+    Stationary roots sit at the same place at both ends (to round-off):
+    ``q``-independent, e.g. the uncontrollable modes of identical actuators.
+    They keep their place and are nobody's competitor, so a moving root may
+    pass them within a step.  Branches predicted at one repeated root are
+    interchangeable: they take its coincident roots in turn, and roots taken
+    by such fellow branches are no competitors either.  Returns ``p``, the
+    predictions (stationary rows: their own root), the stationary masks of
+    rows and columns, and per root the distance to its choice, to the best
+    competing root and branch, and the competing root's column.
+    """
+    E, N = wa.shape
+    ee = np.arange(E)[:, None]
+    rr = np.arange(N)[None, :]
+    S = np.abs(wa[:, :, None] - wb[:, None, :]) <= tol[:, None, None]
+    still_r, still_c = S.any(axis=2), S.any(axis=1)
+    pred = np.where(still_r, wa, pred)
+    D = np.where(still_r[:, :, None], np.abs(pred[:, :, None] - wb[:, None, :]), D)
+    p = np.where(still_r[:, :, None] == still_c[:, None, :], D, np.inf).argmin(axis=2)
+    Cb, Cp = _coincident(wb), _coincident(pred)
+    multi = Cp.sum(axis=2) > 1
+    if multi.any():
+        M = Cb[ee, p]
+        rank = np.tril(Cp, k=-1).sum(axis=2)
+        cand = np.argsort(~M, axis=2, kind="stable")
+        cnt = M.sum(axis=2)
+        pick = np.take_along_axis(cand, np.minimum(rank, cnt - 1)[..., None], axis=2)[..., 0]
+        p = np.where(multi & (rank < cnt), pick, p)
+        # Where the repeated root splits, the optimal assignment (the branches are interchangeable).
+        for e in np.flatnonzero(~np.all(np.sort(p, axis=1) == rr, axis=1) & multi.any(axis=1)):
+            p[e] = _assign(wb[e], pred[e])
+    lab = Cp.argmax(axis=2)
+    owner = np.argsort(p, axis=1)
+    moving = ~still_r
+    M = Cb[ee, p] | (np.take_along_axis(lab, owner, axis=1)[:, None, :] == lab[:, :, None])
+    M |= moving[:, :, None] & still_c[:, None, :]
+    best = D[ee, rr, p]
+    Dm = np.where(M, np.inf, D)
+    Dcol = np.swapaxes(D, 1, 2)[ee, p]  # distance of branch r' to branch r's choice
+    alt_col = np.where(Cp | (moving[:, :, None] & still_r[:, None, :]), np.inf, Dcol).min(axis=2)
+    return p, pred, still_r, still_c, best, Dm.min(axis=2), alt_col, Dm.argmin(axis=2)
 
 
 def _lagrange_rows(Tn: np.ndarray, Yn: np.ndarray, tt: np.ndarray) -> np.ndarray:
@@ -880,14 +1025,7 @@ def _locus(sweep: "_Sweep", q_lo: float, q_hi: float, n_points: int, max_points:
     if q_lo > grid[0] and not np.any(np.isclose(grid, q_lo, rtol=0, atol=1e-12 * q_hi)):
         grid = np.sort(np.append(grid, q_lo))
     W = sweep.eigvals(grid)
-    infos, order, is_lag = _identify(sweep, float(grid[0]), W[0])
-    origin = None
-    if sweep.rho is not None:
-        sys_ = sweep.system
-        n = sys_.n
-        origin = np.zeros(W.shape[1], complex)
-        origin[~is_lag] = _origin_roots(sys_.GM, sys_.GB, sys_.GK, sys_.A2[:, :n], sweep.rho, sys_.b,
-                                        W[0][~is_lag])
+    infos, order, origin = sweep.identify(float(grid[0]), W[0])
     q, W, P, n_bad = _track(sweep, grid, W, max_points, origin)
     idx = np.empty((q.size, order.size), dtype=int)
     idx[0] = order
@@ -1213,7 +1351,7 @@ def _crossings_on_locus(sweep, locus, W, idx, q_lo, q_hi, q_rtol):
                                               la.astype(complex), lb.astype(complex), q_rtol)
     if ax:
         qa, qb, la, lb, axis, fl = (np.array(c) for c in zip(*ax))
-        qc_a, lam_a, vec_a = _refine(sweep.paired, sys_.n_states, qa.astype(float), qb.astype(float),
+        qc_a, lam_a, vec_a = _refine(sweep.paired, sweep.N, qa.astype(float), qb.astype(float),
                                      la.astype(complex), lb.astype(complex), axis.astype(bool),
                                      fl.astype(float), q_rtol)
     found = []
@@ -1251,7 +1389,7 @@ def _crossings_on_locus(sweep, locus, W, idx, q_lo, q_hi, q_rtol):
             omega=float(omega), freq_hz=float(omega / (2 * np.pi)), k=float(k),
             eigenvalue=complex(lam), slope=float(slope), mode=br.mode, branch_kind=br.kind,
             branch_omega0=br.omega0, participation=part,
-            valid=_in_k_range(kind, k, sys_.k_range), method="state-space", q_rtol=q_rtol,
+            valid=_in_k_range(kind, k, sys_.k_range), method=sweep.method, q_rtol=q_rtol,
         ))
     found.sort(key=lambda c: c.q)
     valid = tuple(c for c in found if c.valid)
@@ -1537,6 +1675,21 @@ class _Batch:
         return _assemble_paired_dq(self.GM[var], self.GB[var], self.GK[var], self.A0s, self.A1s, self.A2s,
                                    self.D, self.Es, self.R, q, c1, c2, vb, dc1, dc2, dvb)
 
+    def subset(self, sl) -> "_Batch":
+        """The variations ``sl`` (a slice) of this batch."""
+        return _Batch(self.GM[sl], self.GB[sl], self.GK[sl], self.A0s, self.A1s, self.A2s, self.D, self.Es,
+                      self.R, self.b, self.V_fixed, self.rho)
+
+    def identify(self, q_ref: float) -> np.ndarray:
+        """Roots at ``q_ref`` in branch order, shape (N_var, N); see :func:`_identify_batch`."""
+        return _identify_batch(self, q_ref)[0]
+
+    def origin(self, W0: np.ndarray) -> np.ndarray:
+        """Matched flight: the virtual ``V = 0`` roots in the branch order of ``W0`` (lag roots at 0)."""
+        H = np.zeros(W0.shape, complex)
+        H[:, :2 * self.n] = _origin_roots(self.GM, self.GB, self.GK, self.A2s, self.rho, self.b, W0[:, :2 * self.n])
+        return H
+
 
 def _undamped_modes_batch(GM, GK):
     """Batched :func:`_undamped_modes`: ``omega (N_var, n)``, ``chi (N_var, n, n)``."""
@@ -1676,13 +1829,11 @@ def _track_batch(bt: _Batch, grid: np.ndarray, W0: np.ndarray, chunk: int = 256)
     dq_min = 1e-8 * float(grid[-1] - grid[0])
     tg = bt.t(grid)
     matched = bt.rho is not None
-    n_struct = 2 * bt.n
     for c0 in range(0, nv, chunk):
         sl = slice(c0, min(c0 + chunk, nv))
         var = np.arange(sl.start, sl.stop)
         ne = var.size
-        sub = _Batch(bt.GM[sl], bt.GB[sl], bt.GK[sl], bt.A0s, bt.A1s, bt.A2s, bt.D, bt.Es, bt.R, bt.b,
-                     bt.V_fixed, bt.rho)
+        sub = bt.subset(sl)
         W = np.linalg.eigvals(sub.grid(grid[1:]))  # (ne, nq - 1, N)
         H = np.zeros((ne, 3, N), complex)
         T = np.zeros((ne, 3))
@@ -1691,8 +1842,7 @@ def _track_batch(bt: _Batch, grid: np.ndarray, W0: np.ndarray, chunk: int = 256)
         nh = np.ones(ne, int)
         if matched:
             # Virtual point at V = 0: the lag roots start at s = 0 and grow like V.
-            H[:, 1, :n_struct] = _origin_roots(bt.GM[sl], bt.GB[sl], bt.GK[sl], bt.A2s, bt.rho, bt.b,
-                                               W0[sl, :n_struct])
+            H[:, 1] = sub.origin(W0[sl])
             T[:, 1] = 0.0
             nh[:] = 2
         lvar = np.arange(ne)
@@ -1710,7 +1860,8 @@ def _track_batch(bt: _Batch, grid: np.ndarray, W0: np.ndarray, chunk: int = 256)
 
 def flutter_sweep(GM, GB, GK, A0, A1, A2, D, E, R, b, q_range=None, *, V_range=None,
                   condition: str = "nonmatched", V=None, rho=None, k_range=None,
-                  n_points: int = _N_POINTS_SWEEP, q_rtol: float = 1e-6) -> FlutterSweepResult:
+                  n_points: int = _N_POINTS_SWEEP, q_rtol: float = 1e-6,
+                  workers: int | None = None) -> FlutterSweepResult:
     """Flutter and divergence boundaries of many structural variations at once.
 
     The batched counterpart of :func:`flutter_search` for the paper's use
@@ -1745,6 +1896,9 @@ def flutter_sweep(GM, GB, GK, A0, A1, A2, D, E, R, b, q_range=None, *, V_range=N
         variation).  Cost grows linearly with it.
     q_rtol : float, optional
         Relative tolerance on the crossing dynamic pressures.
+    workers : int, optional
+        Threads sharing the variations (default: the CPU count, at most 4;
+        fewer for small batches).  The answer does not depend on it.
 
     Returns
     -------
@@ -1767,24 +1921,53 @@ def flutter_sweep(GM, GB, GK, A0, A1, A2, D, E, R, b, q_range=None, *, V_range=N
     array([1.5003, 2.6253])
     """
     bt = _sweep_inputs(GM, GB, GK, A0, A1, A2, D, E, R, b, condition, V, rho)
-    if (q_range is None) == (V_range is None):
-        raise ValueError("q_range, V_range: give exactly one of them")
-    if V_range is not None:
-        if bt.rho is None:
-            raise ValueError("V_range: only meaningful for condition='matched'; give q_range")
-        lo, hi = _pair(V_range, "V_range")
-        q_lo, q_hi = 0.5 * bt.rho * lo * lo, 0.5 * bt.rho * hi * hi
-    else:
-        q_lo, q_hi = _pair(q_range, "q_range")
+    q_lo, q_hi = _q_bounds(bt, q_range, V_range)
     _check_counts(n_points, None, q_rtol)
-    q_rtol = float(q_rtol)
-    if k_range is not None:
-        try:
-            k_range = tuple(float(x) for x in k_range)
-        except (TypeError, ValueError) as exc:
-            raise ValueError("k_range: must be a (k_min, k_max) pair") from exc
-        if len(k_range) != 2 or not (0.0 <= k_range[0] < k_range[1]) or not np.isfinite(k_range[1]):
-            raise ValueError(f"k_range: must be (k_min, k_max) with 0 <= k_min < k_max, got {k_range}")
+    return _sweep_parallel(bt, q_lo, q_hi, _k_range(k_range), int(n_points), float(q_rtol), workers)
+
+
+def _k_range(k_range):
+    if k_range is None:
+        return None
+    try:
+        k_range = tuple(float(x) for x in k_range)
+    except (TypeError, ValueError) as exc:
+        raise ValueError("k_range: must be a (k_min, k_max) pair") from exc
+    if len(k_range) != 2 or not (0.0 <= k_range[0] < k_range[1]) or not np.isfinite(k_range[1]):
+        raise ValueError(f"k_range: must be (k_min, k_max) with 0 <= k_min < k_max, got {k_range}")
+    return k_range
+
+
+#: Fewest variations per thread of a parallel sweep (below, thread start-up dominates).
+_MIN_PER_THREAD = 64
+
+
+def _sweep_parallel(bt, q_lo, q_hi, k_range, n_points, q_rtol, workers):
+    """:func:`_sweep_core` on contiguous parts of the variations in threads, results concatenated.
+
+    Stacked LAPACK calls release the GIL, so the parts run on separate cores;
+    every variation's answer is independent of the split.
+    """
+    nv = bt.GM.shape[0]
+    if workers is None:
+        workers = min(os.cpu_count() or 1, 4)
+    if int(workers) != workers or workers < 1:
+        raise ValueError(f"workers: must be a positive integer, got {workers}")
+    parts = max(1, min(int(workers), nv // _MIN_PER_THREAD))
+    if parts == 1:
+        return _sweep_core(bt, q_lo, q_hi, k_range, n_points, q_rtol)
+    edges = np.linspace(0, nv, parts + 1).astype(int)
+    subs = [bt.subset(slice(a, b)) for a, b in zip(edges[:-1], edges[1:])]
+    with ThreadPoolExecutor(parts) as ex:
+        res = list(ex.map(lambda sub: _sweep_core(sub, q_lo, q_hi, k_range, n_points, q_rtol), subs))
+    cat = {f: np.concatenate([getattr(r, f) for r in res]) for f in
+           ("q_F", "V_F", "omega_F", "freq_hz_F", "k_F", "mode", "q_D", "V_D", "mode_D", "n_crossings",
+            "unresolved_steps")}
+    return FlutterSweepResult(**cat, q=res[0].q, q_rtol=q_rtol)
+
+
+def _sweep_core(bt, q_lo: float, q_hi: float, k_range, n_points: int, q_rtol: float) -> FlutterSweepResult:
+    """Body of :func:`flutter_sweep` on a validated batch (see there); ``bt`` provides the stacked matrices."""
     nv, n, N = bt.GM.shape[0], bt.n, bt.N
 
     # Grid and reference point exactly as the single-case search.
@@ -1792,7 +1975,7 @@ def flutter_sweep(GM, GB, GK, A0, A1, A2, D, E, R, b, q_range=None, *, V_range=N
     grid = _default_grid(bt, q_ref, q_hi, int(n_points))
     if q_lo > grid[0] and not np.any(np.isclose(grid, q_lo, rtol=0, atol=1e-12 * q_hi)):
         grid = np.sort(np.append(grid, q_lo))
-    W0, omega0 = _identify_batch(bt, float(grid[0]))
+    W0 = bt.identify(float(grid[0]))
     roots, unresolved = _track_batch(bt, grid, W0)
 
     # Events: a branch enters or leaves Re > floor between grid points.

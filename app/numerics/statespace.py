@@ -141,7 +141,11 @@ def _assemble(GM, GB, GK, A0s, A1s, A2s, D, Es, R, q, c1, c2, vb) -> np.ndarray:
         [Kbar, Bbar, np.broadcast_to(qa * D, batch + (nq, n, m))], axis=-1
     )
     try:
-        sol = np.linalg.solve(Mbar, rhs)
+        if nq > 1 and np.all(c2 == c2[0]):
+            # Matched flight (c2 = rho b^2 / 2) or q = 0: one M_bar per case serves every q.
+            sol = np.linalg.inv(Mbar[..., :1, :, :]) @ rhs
+        else:
+            sol = np.linalg.solve(Mbar, rhs)
     except np.linalg.LinAlgError as exc:
         raise ValueError("GM: M_bar = GM + q b^2/V^2 A2 is singular") from exc
     A = np.zeros(batch + (nq, N, N))

@@ -49,6 +49,13 @@ class CachedModel:
         """M_c of an actual case: M_cb plus the mass variations' coupling (Eq. 11 with Delta M_ba)."""
         delta = np.asarray(values, dtype=float) - self.basic
         return self.M_cb + np.tensordot(delta, self.dMc, axes=(0, 0)) if self.dMc.size else self.M_cb
+
+    def control_mass_batch(self, values: np.ndarray) -> np.ndarray:
+        """:meth:`control_mass` of every row of ``values``, shape (n_cases, n, n_c)."""
+        values = np.atleast_2d(np.asarray(values, dtype=float))
+        if not self.dMc.size:
+            return np.broadcast_to(self.M_cb, (values.shape[0],) + self.M_cb.shape)
+        return self.M_cb + np.tensordot(values - self.basic, self.dMc, axes=(1, 0))
     lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
     def solve(self, values: np.ndarray, dofs: list[int] | None = None, threshold: float | None = None):  # noqa: ANN201

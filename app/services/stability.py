@@ -111,6 +111,17 @@ def _law(entry: CachedModel, spec, values: np.ndarray | None = None):  # noqa: A
                      values=values if values is not None else entry.basic)
 
 
+def _sweep_laws(entry: CachedModel, spec, vals: np.ndarray):  # noqa: ANN001, ANN202
+    """One law for the whole sweep, or one per point when the law is scheduled on variation values."""
+    from app.schemas.models import LawSpec
+
+    _need_control(entry)
+    sched = spec if spec is not None else LawSpec.model_validate(entry.definition_control["law"])
+    if sched.schedule is None:
+        return _law(entry, spec)
+    return [_law(entry, spec, v) for v in vals]
+
+
 def _solve_flutter(entry: CachedModel, body: FlutterQuery, vals: np.ndarray):  # noqa: ANN202
     from app.numerics.control import closed_loop_flutter
     from app.numerics.flutter import flutter_search
@@ -296,10 +307,21 @@ def _sweep_flutter(entry: CachedModel, fq: FlutterQuery, vals: np.ndarray, progr
     w_F = np.full(n, np.nan)
     q_D = np.full(n, np.nan)
     mode = np.full(n, -1)
-    sweep_fn = getattr(fl, "flutter_sweep", None)
-    if sweep_fn is not None and fq.method == "state_space" and fq.loop == "open":
+    if fq.method == "state_space":
         r = aero.rfa
-        res = sweep_fn(GM, GB, GK, r.A0, r.A1, r.A2, r.D, r.E, r.R, aero.b, k_range=aero.k_range, q_rtol=fq.q_rtol, **kw)
+        try:
+            if fq.loop == "open":
+                res = fl.flutter_sweep(GM, GB, GK, r.A0, r.A1, r.A2, r.D, r.E, r.R, aero.b, k_range=aero.k_range,
+                                       q_rtol=fq.q_rtol, **kw)
+            else:
+                from app.numerics.control import closed_loop_flutter_sweep
+
+                res = closed_loop_flutter_sweep(
+                    GM, GB, GK, r.A0, r.A1, r.A2, r.D, r.E, r.R, aero.b, entry.control.actuators, entry.C_s,
+                    _sweep_laws(entry, fq.law, vals), M_cb=entry.control_mass_batch(vals), k_range=aero.k_range,
+                    q_rtol=fq.q_rtol, **kw)
+        except ValueError as exc:
+            raise InvalidInput(str(exc), field="flutter.flight") from None
         q_F, w_F, q_D = np.asarray(res.q_F), np.asarray(res.omega_F), np.asarray(res.q_D)
         mode = np.asarray(res.mode)
     else:

@@ -141,6 +141,15 @@ def test_gain_schedule_by_variation_value(client, ctx, section_model):  # noqa: 
         explicit = client.post(url, json={"flight": FLIGHT, "loop": "closed", "variation": {"k_alpha": k_alpha},
                                           "law": {"gain": [[g]]}}).json()
         assert sched["flutter"]["velocity"] == pytest.approx(explicit["flutter"]["velocity"], rel=1e-9)
+    # A closed-loop sweep (one batched search, the scheduled law and the mass coupling per
+    # point) gives each point's single closed-loop answer.
+    grid = [0.0025, 0.005, 0.0075, 0.02]
+    sw = client.post(f"/v1/models/{mid}/sweeps", json={"parameters": {"k_alpha": grid}, "frequencies": False,
+                                                       "flutter": {"flight": FLIGHT, "loop": "closed"}})
+    assert sw.status_code == 200, sw.text
+    for k_alpha, q_F in zip(grid, sw.json()["flutter_dynamic_pressure"]):
+        one = client.post(url, json={"flight": FLIGHT, "loop": "closed", "variation": {"k_alpha": k_alpha}}).json()
+        assert q_F == pytest.approx(one["flutter"]["dynamic_pressure"], rel=1e-5)
     bad = copy.deepcopy(d)
     bad["name"] = "bad schedule"
     bad["control"]["law"]["schedule"]["parameter"] = "nope"

@@ -22,7 +22,7 @@ from app.numerics.control import (
     third_order_actuator,
     time_response,
 )
-from app.numerics.flutter import flutter_search
+from app.numerics.flutter import flutter_search, flutter_sweep
 from app.numerics.statespace import AeroelasticSystem, aeroelastic_state_matrix
 
 W_TEST = np.array([0.0, 0.3, 1.1, 2.7, 7.5])
@@ -239,7 +239,7 @@ def test_zero_gain_flutter_equals_open_loop_search_and_closed_form():
         assert c.q == pytest.approx(r.q, rel=1e-9)
         assert c.q == pytest.approx(q_exact, rel=1e-9)
         assert c.omega == pytest.approx(np.sqrt(2.5), rel=1e-8)
-        assert c.slope == pytest.approx(r.slope, rel=1e-4)  # finite-difference dA/dq vs exact
+        assert c.slope == pytest.approx(r.slope, rel=1e-8)  # complex-step dA/dq vs the exact open-loop one
         assert c.kind == "flutter" and c.branch_kind == "structural"
     assert res.flutter.q == pytest.approx(q1, rel=1e-9)
 
@@ -483,3 +483,76 @@ def test_step_command_settles_to_the_static_gain():
     H0 = frequency_response(A, B, C, D, [0.0])[0, :, 0].real
     # Transient left: ~e^-25 times the modal amplitudes.
     assert np.abs(y[-1] - H0).max() < 1e-8 * max(np.abs(H0).max(), 1.0)
+
+
+# ---------------------------------------------------------------------------
+# batched closed-loop sweep over structural variations
+# ---------------------------------------------------------------------------
+def _variation_family(n_var=7):
+    """The two-crossing system with stiffness, control coupling and gain changing per variation."""
+    sys_, _ = _two_crossing_system()
+    s = np.linspace(0.8, 1.3, n_var)
+    GK = np.stack([np.diag([1.0, 4.0 * x]) for x in s])
+    M_cb = np.stack([0.01 * x * np.array([[1.0, 0.0], [0.0, 1.0]]) for x in s])
+    laws = [static_law(0.02 * (x - 1.0) * np.ones((2, 1))) for x in s]
+    C_s = sensor_matrix(np.eye(2), [Sensor((0,), kind="velocity")])
+    # Two identical actuators fed one command: the uncontrollable difference of their states
+    # keeps three roots exactly at the actuator poles for every q (stationary roots).
+    act = third_order_actuator(8000.0, 1200.0, 40.0)
+    return sys_, GK, M_cb, laws, C_s, [act, act]
+
+
+def test_closed_loop_sweep_equals_single_closed_loop_searches():
+    from app.numerics.control import closed_loop_flutter_sweep
+
+    sys_, GK, M_cb, laws, C_s, acts = _variation_family()
+    s = sys_
+    res = closed_loop_flutter_sweep(s.GM, s.GB, GK, s.A0, s.A1, s.A2, s.D, s.E, s.R, s.b, acts, C_s, laws,
+                                    (0.0, 3.0), M_cb=M_cb, V=1.0, q_rtol=1e-9, workers=1)
+    # The stationary actuator roots add no ambiguous step to those of the open loop (whose
+    # near-undamped coalescence at flutter stays ambiguous at any step).
+    ol = flutter_sweep(s.GM, s.GB, GK, s.A0, s.A1, s.A2, s.D, s.E, s.R, s.b, (0.0, 3.0), V=1.0, q_rtol=1e-9)
+    assert np.all(res.unresolved_steps <= ol.unresolved_steps)
+    zero = closed_loop_flutter_sweep(s.GM, s.GB, GK, s.A0, s.A1, s.A2, s.D, s.E, s.R, s.b, acts, C_s,
+                                     static_law(np.zeros((2, 1))), (0.0, 3.0), V=1.0, q_rtol=1e-9)
+    np.testing.assert_allclose(zero.q_F, ol.q_F, rtol=1e-8)
+    for i in range(GK.shape[0]):
+        one = AeroelasticSystem(s.GM, s.GB, GK[i], s.A0, s.A1, s.A2, s.D, s.E, s.R, b=s.b)
+        ref = closed_loop_flutter(one, acts, C_s, laws[i], (0.0, 3.0), V=1.0, M_cb=M_cb[i], q_rtol=1e-9)
+        f = ref.flutter
+        assert f is not None and ref.root_locus.unresolved_steps == 0
+        # Both located to |dq|/q <= 1e-9 on the same matrices: equal to ~1e-9.
+        assert res.q_F[i] == pytest.approx(f.q, rel=1e-8)
+        assert res.omega_F[i] == pytest.approx(f.omega, rel=1e-8)
+        # A coalescence of modes 1 and 2 (participation ~ [1, 1]): the branch carrying the
+        # crossing is a convention where the coalescing step stays ambiguous.
+        assert res.mode[i] == f.mode if res.unresolved_steps[i] == 0 else res.mode[i] in (1, 2)
+        assert res.n_crossings[i] == len(ref.crossings)
+    # The laws and couplings differ per variation: so must the answers.
+    assert np.ptp(res.q_F) > 0.05 * np.mean(res.q_F)
+
+
+def test_closed_loop_sweep_splits_across_threads_without_changing_answers():
+    from app.numerics.control import closed_loop_flutter_sweep
+
+    sys_, GK, M_cb, laws, C_s, acts = _variation_family(140)
+    s = sys_
+    args = (s.GM, s.GB, GK, s.A0, s.A1, s.A2, s.D, s.E, s.R, s.b, acts, C_s, laws, (0.0, 3.0))
+    one = closed_loop_flutter_sweep(*args, M_cb=M_cb, V=1.0, workers=1)
+    two = closed_loop_flutter_sweep(*args, M_cb=M_cb, V=1.0, workers=2)
+    np.testing.assert_array_equal(one.q_F, two.q_F)
+    np.testing.assert_array_equal(one.n_crossings, two.n_crossings)
+
+
+def test_closed_loop_sweep_rejects_bad_laws_and_couplings():
+    from app.numerics.control import closed_loop_flutter_sweep
+
+    sys_, GK, M_cb, laws, C_s, acts = _variation_family()
+    s = sys_
+    args = (s.GM, s.GB, GK, s.A0, s.A1, s.A2, s.D, s.E, s.R, s.b, acts, C_s)
+    with pytest.raises(ValueError, match="law: one ControlLaw or one per variation"):
+        closed_loop_flutter_sweep(*args, laws[:3], (0.0, 3.0), V=1.0)
+    with pytest.raises(ValueError, match="M_cb: shape"):
+        closed_loop_flutter_sweep(*args, laws, (0.0, 3.0), M_cb=M_cb[:, :1], V=1.0)
+    with pytest.raises(ValueError, match="K_g"):
+        closed_loop_flutter_sweep(*args, static_law(np.ones((3, 2))), (0.0, 3.0), V=1.0)
