@@ -537,7 +537,7 @@ def _step_match(wa, wb, pred, sep_a, sep_b):
     alt_col = np.take_along_axis(Dx.min(axis=1), p, axis=1)
     still_r = np.zeros((E, N), bool)
     still_c = still_r.copy()
-    close = np.flatnonzero(_maybe_close(tol, wa, wb, pred))
+    close = np.flatnonzero(_maybe_close(tol, wa, wb) | _maybe_close(tol, pred))
     if close.size:
         # Repeated or stationary roots (see _match_repeated).
         pred = pred.copy()

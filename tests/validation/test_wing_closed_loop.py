@@ -152,10 +152,9 @@ def test_fm_open_and_closed_loop_flutter_match_direct_models(results, r):
 
 @pytest.mark.parametrize("r", RATIOS)
 def test_zero_gain_closed_loop_equals_open_loop(results, r):
-    # Two separate trackers (control.closed_loop_flutter on the augmented
+    # Two different matrices (control.closed_loop_flutter on the augmented
     # matrix with actuator states vs flutter.flutter_search on Eq. 14), both
-    # locating the crossing to |dq|/q <= 1e-6: agreement to 1e-6 (measured
-    # <= 5e-8).
+    # crossings located to |dq|/q <= 1e-6: agreement to 1e-6.
     for name in ("fm", "direct"):
         z, o = results[r, name]["zero"], results[r, name]["open"]
         assert z.q == pytest.approx(o.q, rel=1e-6)
