@@ -298,7 +298,7 @@ _FLUTTER_NOMINAL = _crossing(
      0.00015118, 2.8463e-05, 2.0688e-05, 2.0102e-06], [1, 3])
 _DIVERGENCE_NOMINAL = _crossing(
     "divergence", "destabilizing", 4042.0, 81.236, 0.0, 0.0, 0.0, [-1.1491e-15, 4.6096e-09], 0.0052342,
-    {"kind": "lag", "mode": None, "frequency_hz_at_q0": 0.0011671},
+    {"kind": "lag", "mode": None, "frequency_hz_at_q0": 0.00023343},
     [1.0, 0.011704, 0.018575, 0.0057448, 0.00036229, 0.00031002, 0.00011377, 0.00012533, 2.4671e-05, 1.4184e-06,
      2.8157e-05, 5.3343e-06, 3.9347e-06, 4.7703e-08], [1])
 
@@ -336,15 +336,15 @@ _FREQUENCIES = {
 _ROOT_LOCUS = {
     "model_id": MODEL_ID,
     "variation": {"k_theta": K_THETA_DECOUPLED},
-    "dynamic_pressure": [7.4112e-05, 0.038351, 0.076627],
-    "velocity": [0.011, 0.25023, 0.3537],
+    "dynamic_pressure": [7.4112e-05, 0.6125, 1.3821],
+    "velocity": [0.011, 1.0, 1.5022],
     "branches": [
-        {"kind": "structural", "mode": 1, "re": [-0.19542, -0.20733, -0.2125], "im": [19.635, 19.635, 19.635],
-         "frequency_hz": [3.125, 3.125, 3.125], "damping_ratio": [0.0099521, 0.010559, 0.010822]},
-        {"kind": "structural", "mode": 2, "re": [-0.31642, -0.31881, -0.31984], "im": [31.661, 31.661, 31.661],
-         "frequency_hz": [5.0391, 5.0391, 5.0391], "damping_ratio": [0.0099935, 0.010069, 0.010101]},
+        {"kind": "structural", "mode": 1, "re": [-0.19542, -0.24519, -0.27142], "im": [19.635, 19.635, 19.635],
+         "frequency_hz": [3.125, 3.125, 3.125], "damping_ratio": [0.0099521, 0.012484, 0.013817]},
+        {"kind": "structural", "mode": 2, "re": [-0.31642, -0.32629, -0.33131], "im": [31.661, 31.661, 31.661],
+         "frequency_hz": [5.0391, 5.0391, 5.0391], "damping_ratio": [0.0099935, 0.010305, 0.010463]},
     ],
-    "unresolved_steps": 400,
+    "unresolved_steps": 247,
 }
 
 _STATE_SPACE = {
