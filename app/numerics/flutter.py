@@ -540,10 +540,11 @@ def _step_match(wa, wb, pred, sep_a, sep_b):
     close = np.flatnonzero(_maybe_close(tol, wa, wb) | _maybe_close(tol, pred))
     if close.size:
         # Repeated or stationary roots (see _match_repeated).
-        pred = pred.copy()
+        pred, sep_a, sep_b = pred.copy(), sep_a.copy(), sep_b.copy()
         out = _match_repeated(wa[close], wb[close], pred[close], D[close], tol[close])
         p[close], pred[close], still_r[close], still_c[close] = out[:4]
-        best[close], alt_row[close], alt_col[close], alt_arg[close] = out[4:]
+        best[close], alt_row[close], alt_col[close], alt_arg[close] = out[4:8]
+        sep_a[close], sep_b[close] = out[8:]
     moving = ~still_r
     alt = np.minimum(alt_row, alt_col)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -569,17 +570,6 @@ def _step_match(wa, wb, pred, sep_a, sep_b):
     r = np.where(sure, 0.0, r)
     ratio = r.max(axis=1, initial=0.0)
     mv = np.abs(wbp - wa)
-    ws = np.flatnonzero(still_r.any(axis=1))
-    if ws.size:
-        # The spacing a moving root sees leaves the stationary roots out.
-        def spacing(w, C, out):
-            d = np.abs(w[:, :, None] - w[:, None, :])
-            d[C | out[:, None, :]] = np.inf
-            return d.min(axis=2)
-
-        sep_a, sep_b = sep_a.copy(), sep_b.copy()
-        sep_a[ws] = np.where(moving[ws], spacing(wa[ws], _coincident(wa[ws]), still_r[ws]), sep_a[ws])
-        sep_b[ws] = np.where(~still_c[ws], spacing(wb[ws], _coincident(wb[ws]), still_c[ws]), sep_b[ws])
     # A root growing by the predicted factor (lag roots from a tiny q_ref grow like V) keeps its
     # spacing in proportion.
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -609,18 +599,24 @@ def _match_repeated(wa, wb, pred, D, tol):
     interchangeable: they take its coincident roots in turn, and roots taken
     by such fellow branches are no competitors either.  Returns ``p``, the
     predictions (stationary rows: their own root), the stationary masks of
-    rows and columns, and per root the distance to its choice, to the best
-    competing root and branch, and the competing root's column.
+    rows and columns, per root the distance to its choice, to the best
+    competing root and branch, the competing root's column, and the root
+    spacings at both ends without the coincident and stationary roots.
     """
     E, N = wa.shape
     ee = np.arange(E)[:, None]
     rr = np.arange(N)[None, :]
-    S = np.abs(wa[:, :, None] - wb[:, None, :]) <= tol[:, None, None]
+    t3 = tol[:, None, None]
+    Dab = np.abs(wa[:, :, None] - wb[:, None, :])
+    S = Dab <= t3
     still_r, still_c = S.any(axis=2), S.any(axis=1)
     pred = np.where(still_r, wa, pred)
-    D = np.where(still_r[:, :, None], np.abs(pred[:, :, None] - wb[:, None, :]), D)
+    D = np.where(still_r[:, :, None], Dab, D)
     p = np.where(still_r[:, :, None] == still_c[:, None, :], D, np.inf).argmin(axis=2)
-    Cb, Cp = _coincident(wb), _coincident(pred)
+    dA = np.abs(wa[:, :, None] - wa[:, None, :])
+    dB = np.abs(wb[:, :, None] - wb[:, None, :])
+    Cb = dB <= t3
+    Cp = np.abs(pred[:, :, None] - pred[:, None, :]) <= t3
     multi = Cp.sum(axis=2) > 1
     if multi.any():
         M = Cb[ee, p]
@@ -641,7 +637,10 @@ def _match_repeated(wa, wb, pred, D, tol):
     Dm = np.where(M, np.inf, D)
     Dcol = np.swapaxes(D, 1, 2)[ee, p]  # distance of branch r' to branch r's choice
     alt_col = np.where(Cp | (moving[:, :, None] & still_r[:, None, :]), np.inf, Dcol).min(axis=2)
-    return p, pred, still_r, still_c, best, Dm.min(axis=2), alt_col, Dm.argmin(axis=2)
+    # The spacing a moving root sees leaves coincident and stationary roots out.
+    dA[(dA <= t3) | still_r[:, None, :]] = np.inf
+    dB[Cb | still_c[:, None, :]] = np.inf
+    return p, pred, still_r, still_c, best, Dm.min(axis=2), alt_col, Dm.argmin(axis=2), dA.min(axis=2), dB.min(axis=2)
 
 
 def _lagrange_rows(Tn: np.ndarray, Yn: np.ndarray, tt: np.ndarray) -> np.ndarray:
