@@ -33,6 +33,9 @@ class Settings(BaseSettings):
     max_attempts: int = Field(3, ge=1)
     poll_seconds: float = Field(0.5, gt=0)
     blas_threads: int = Field(1, ge=1, description="BLAS threads per worker process.")
+    sweep_threads: int = Field(
+        0, ge=0, description="Threads sharing the variations of one flutter sweep (0: the CPU count, at most 4)."
+    )
     stage_delay_seconds: float = Field(
         0.0, ge=0, description="Pause between build stages; fault-injection tests use it to kill a worker mid-build."
     )

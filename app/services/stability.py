@@ -292,11 +292,12 @@ def sweep(ctx: Context, tenant_id: str, model_id: str, body: SweepQuery, *, sync
         out["flagged"] = np.asarray(sol.flagged)[:, :m].tolist()
     if body.flutter is not None:
         _need_aero(entry)
-        out.update(_sweep_flutter(entry, body.flutter, vals, progress))
+        out.update(_sweep_flutter(entry, body.flutter, vals, progress, workers=ctx.settings.sweep_threads or None))
     return out
 
 
-def _sweep_flutter(entry: CachedModel, fq: FlutterQuery, vals: np.ndarray, progress=None) -> dict[str, Any]:  # noqa: ANN001
+def _sweep_flutter(entry: CachedModel, fq: FlutterQuery, vals: np.ndarray, progress=None,  # noqa: ANN001
+                   workers: int | None = None) -> dict[str, Any]:
     from app.numerics import flutter as fl
 
     aero = entry.aero
@@ -312,14 +313,14 @@ def _sweep_flutter(entry: CachedModel, fq: FlutterQuery, vals: np.ndarray, progr
         try:
             if fq.loop == "open":
                 res = fl.flutter_sweep(GM, GB, GK, r.A0, r.A1, r.A2, r.D, r.E, r.R, aero.b, k_range=aero.k_range,
-                                       q_rtol=fq.q_rtol, **kw)
+                                       q_rtol=fq.q_rtol, workers=workers, **kw)
             else:
                 from app.numerics.control import closed_loop_flutter_sweep
 
                 res = closed_loop_flutter_sweep(
                     GM, GB, GK, r.A0, r.A1, r.A2, r.D, r.E, r.R, aero.b, entry.control.actuators, entry.C_s,
                     _sweep_laws(entry, fq.law, vals), M_cb=entry.control_mass_batch(vals), k_range=aero.k_range,
-                    q_rtol=fq.q_rtol, **kw)
+                    q_rtol=fq.q_rtol, workers=workers, **kw)
         except ValueError as exc:
             raise InvalidInput(str(exc), field="flutter.flight") from None
         q_F, w_F, q_D = np.asarray(res.q_F), np.asarray(res.omega_F), np.asarray(res.q_D)
