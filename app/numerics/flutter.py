@@ -1952,12 +1952,14 @@ def _sweep_parallel(bt, q_lo, q_hi, k_range, n_points, q_rtol, workers):
         workers = min(os.cpu_count() or 1, 4)
     if int(workers) != workers or workers < 1:
         raise ValueError(f"workers: must be a positive integer, got {workers}")
-    parts = max(1, min(int(workers), nv // _MIN_PER_THREAD))
-    if parts == 1:
+    threads = max(1, min(int(workers), nv // _MIN_PER_THREAD))
+    if threads == 1:
         return _sweep_core(bt, q_lo, q_hi, k_range, n_points, q_rtol)
+    # A few parts per thread even out the cost differences between variations.
+    parts = max(threads, min(4 * threads, nv // _MIN_PER_THREAD))
     edges = np.linspace(0, nv, parts + 1).astype(int)
     subs = [bt.subset(slice(a, b)) for a, b in zip(edges[:-1], edges[1:])]
-    with ThreadPoolExecutor(parts) as ex:
+    with ThreadPoolExecutor(threads) as ex:
         res = list(ex.map(lambda sub: _sweep_core(sub, q_lo, q_hi, k_range, n_points, q_rtol), subs))
     cat = {f: np.concatenate([getattr(r, f) for r in res]) for f in
            ("q_F", "V_F", "omega_F", "freq_hz_F", "k_F", "mode", "q_D", "V_D", "mode_D", "n_crossings",
