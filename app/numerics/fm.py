@@ -242,7 +242,8 @@ def _dense_modes(K: sp.csr_matrix, B: sp.csr_matrix, n_f: int, sigma: float):
     if mu.min() <= 1e-13 * mu.max():
         raise ValueError(
             f"n_f: only {int(np.sum(mu > 1e-13 * mu.max()))} finite modes exist among the "
-            f"requested {n_f} (M + Mf is singular)"
+            f"requested {n_f}: M + Mf is singular (massless DOFs) or ill-conditioned (a fictitious mass "
+            "so large that the requested eigenvalues span more than 13 decades)"
         )
     return sigma + 1.0 / mu[::-1], V[:, ::-1]
 

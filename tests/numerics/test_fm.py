@@ -392,3 +392,12 @@ def test_indefinite_mass_is_refused_wherever_its_negative_mode_lies():
         check_mass_semidefinite(M)
     lumped = sp.diags(np.r_[np.ones(5), np.zeros(3)])                       # massless DOFs are fine
     assert check_mass_semidefinite(lumped) >= 0
+
+
+def test_huge_fictitious_mass_is_reported_as_ill_conditioned():
+    # A fictitious mass 1e16 times the structure's pushes one eigenvalue ~16 decades below
+    # the others: the dense solver cannot resolve it, and the error names both causes.
+    lm = lattice_model(40, seed=4)
+    Mf = _point_mass(lm.n, 0, 1e16 * lm.M.diagonal().max())
+    with pytest.raises(ValueError, match="singular .* or ill-conditioned"):
+        fictitious_mass_modes(lm.K, lm.M, Mf, 6)
