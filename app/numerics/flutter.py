@@ -621,10 +621,9 @@ def _match_repeated(wa, wb, pred, D, tol):
     if multi.any():
         M = Cb[ee, p]
         rank = np.tril(Cp, k=-1).sum(axis=2)
-        cand = np.argsort(~M, axis=2, kind="stable")
-        cnt = M.sum(axis=2)
-        pick = np.take_along_axis(cand, np.minimum(rank, cnt - 1)[..., None], axis=2)[..., 0]
-        p = np.where(multi & (rank < cnt), pick, p)
+        cs = np.cumsum(M, axis=2)
+        pick = (cs > rank[..., None]).argmax(axis=2)  # the rank-th coinciding column
+        p = np.where(multi & (rank < cs[..., -1]), pick, p)
         # Where the repeated root splits, the optimal assignment (the branches are interchangeable).
         for e in np.flatnonzero(~np.all(np.sort(p, axis=1) == rr, axis=1) & multi.any(axis=1)):
             p[e] = _assign(wb[e], pred[e])
@@ -1939,6 +1938,8 @@ def _k_range(k_range):
 
 #: Fewest variations per thread of a parallel sweep (below, thread start-up dominates).
 _MIN_PER_THREAD = 64
+#: Most variations tracked at once (their roots on the grid are held in memory).
+_MAX_PER_PART = 2048
 
 
 def _sweep_parallel(bt, q_lo, q_hi, k_range, n_points, q_rtol, workers):
@@ -1953,10 +1954,11 @@ def _sweep_parallel(bt, q_lo, q_hi, k_range, n_points, q_rtol, workers):
     if int(workers) != workers or workers < 1:
         raise ValueError(f"workers: must be a positive integer, got {workers}")
     threads = max(1, min(int(workers), nv // _MIN_PER_THREAD))
-    if threads == 1:
+    # A few parts per thread even out the cost differences between variations; parts of at
+    # most _MAX_PER_PART variations bound the memory of the tracked roots.
+    parts = max(threads, min(4 * threads, nv // _MIN_PER_THREAD), -(-nv // _MAX_PER_PART))
+    if parts == 1:
         return _sweep_core(bt, q_lo, q_hi, k_range, n_points, q_rtol)
-    # A few parts per thread even out the cost differences between variations.
-    parts = max(threads, min(4 * threads, nv // _MIN_PER_THREAD))
     edges = np.linspace(0, nv, parts + 1).astype(int)
     subs = [bt.subset(slice(a, b)) for a, b in zip(edges[:-1], edges[1:])]
     with ThreadPoolExecutor(threads) as ex:

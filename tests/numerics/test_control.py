@@ -532,16 +532,18 @@ def test_closed_loop_sweep_equals_single_closed_loop_searches():
     assert np.ptp(res.q_F) > 0.05 * np.mean(res.q_F)
 
 
-def test_closed_loop_sweep_splits_across_threads_without_changing_answers():
+def test_closed_loop_sweep_answers_do_not_depend_on_threads_or_batch():
     from app.numerics.control import closed_loop_flutter_sweep
 
     sys_, GK, M_cb, laws, C_s, acts = _variation_family(140)
     s = sys_
-    args = (s.GM, s.GB, GK, s.A0, s.A1, s.A2, s.D, s.E, s.R, s.b, acts, C_s, laws, (0.0, 3.0))
-    one = closed_loop_flutter_sweep(*args, M_cb=M_cb, V=1.0, workers=1)
-    two = closed_loop_flutter_sweep(*args, M_cb=M_cb, V=1.0, workers=2)
-    np.testing.assert_array_equal(one.q_F, two.q_F)
-    np.testing.assert_array_equal(one.n_crossings, two.n_crossings)
+    head = (s.GM, s.GB), (s.A0, s.A1, s.A2, s.D, s.E, s.R, s.b, acts, C_s)
+    full = closed_loop_flutter_sweep(*head[0], GK, *head[1], laws, (0.0, 3.0), M_cb=M_cb, V=1.0, workers=2)
+    # 140 variations run as parts in two threads; the first 50 alone in one call.
+    part = closed_loop_flutter_sweep(*head[0], GK[:50], *head[1], laws[:50], (0.0, 3.0), M_cb=M_cb[:50], V=1.0,
+                                     workers=1)
+    np.testing.assert_array_equal(full.q_F[:50], part.q_F)
+    np.testing.assert_array_equal(full.n_crossings[:50], part.n_crossings)
 
 
 def test_closed_loop_sweep_rejects_bad_laws_and_couplings():
