@@ -40,6 +40,10 @@ def deployment():
         }
         settings = Settings(data_dir=Path(d), database_url=env["FICTUS_DATABASE_URL"], blob_dir=Path(env["FICTUS_BLOB_DIR"]))
         upgrade(settings.resolved_database_url)
+        # Jobs run in this process through worker.loop.run_once: cap BLAS threads as a worker does.
+        from worker.loop import _cap_threads
+
+        _cap_threads(settings.blas_threads)
         ctx = Context.create(settings)
         try:
             yield ctx, env
