@@ -1014,6 +1014,20 @@ def _default_grid(sweep, q_lo: float, q_hi: float, n_points: int) -> np.ndarray:
     return np.linspace(q_lo, q_hi, n_points)
 
 
+class _Deflated:
+    """A sweep whose eigenvalues leave out the stationary roots ``drop`` (see :func:`_stationary`)."""
+
+    def __init__(self, sweep, drop: np.ndarray):
+        self._sweep, self._drop = sweep, drop
+
+    def __getattr__(self, name):
+        return getattr(self._sweep, name)
+
+    def eigvals(self, q):
+        w = self._sweep.eigvals(q)
+        return _without(w, np.broadcast_to(self._drop, w.shape[:-1] + self._drop.shape))
+
+
 def _locus(sweep: "_Sweep", q_lo: float, q_hi: float, n_points: int, max_points: int):
     """Tracked locus from the reference point to ``q_hi`` plus the raw eigenvalues and branch columns."""
     # Branches are named at q = 0.  Matched: V = 0 there merges all lag roots
@@ -1024,15 +1038,28 @@ def _locus(sweep: "_Sweep", q_lo: float, q_hi: float, n_points: int, max_points:
         grid = np.sort(np.append(grid, q_lo))
     W = sweep.eigvals(grid)
     infos, order, origin = sweep.identify(float(grid[0]), W[0])
+    N = W.shape[1]
+    stat = _stationary(W[:1], W[None, 1:])[0]
+    keep = np.flatnonzero(~stat)
+    if stat.any():
+        # Stationary roots keep their value; the others are tracked without them.
+        drop = W[0, stat]
+        W = np.concatenate([W[:1, keep], _without(W[1:], np.broadcast_to(drop, (W.shape[0] - 1, drop.size)))])
+        origin = None if origin is None else origin[keep]
+        sweep = _Deflated(sweep, drop)
     q, W, P, n_bad = _track(sweep, grid, W, max_points, origin)
-    idx = np.empty((q.size, order.size), dtype=int)
-    idx[0] = order
+    ridx = np.empty((q.size, keep.size), dtype=int)
+    ridx[0] = np.arange(keep.size)
     for i in range(P.shape[0]):
-        idx[i + 1] = P[i][idx[i]]
-    roots = np.take_along_axis(W, idx, axis=1)
+        ridx[i + 1] = P[i][ridx[i]]
+    pos = np.full(N, -1)
+    pos[keep] = np.arange(keep.size)
+    roots = np.empty((q.size, N), complex)
+    for j, c in enumerate(order):
+        roots[:, j] = W[np.arange(q.size), ridx[:, pos[c]]] if pos[c] >= 0 else infos[j].root0
     locus = RootLocus(q=q, V=sweep.V(q), roots=roots, branches=tuple(infos), b=sweep.system.b,
                       rho=sweep.rho, unresolved_steps=n_bad)
-    return locus, W, idx
+    return locus, roots, np.broadcast_to(np.arange(N), roots.shape)
 
 
 # ---------------------------------------------------------------------------
@@ -1748,7 +1775,7 @@ def _identify_batch(bt: _Batch, q_ref: float) -> np.ndarray:
     return np.concatenate([ws, lags], axis=1), omega
 
 
-def _chain(bt: _Batch, var, H, T, nh, qa, qb, wb, depth, dq_min):
+def _chain(bt: _Batch, var, H, T, nh, qa, qb, wb, depth, dq_min, drop=None):
     """Assignment of the tracked branches (history ``H`` at ``T``, newest at ``qa``) to the raw roots ``wb`` at ``qb``.
 
     ``H`` (E, 3, N) holds the branch roots at up to three previous points
@@ -1757,6 +1784,8 @@ def _chain(bt: _Batch, var, H, T, nh, qa, qb, wb, depth, dq_min):
     :func:`_step_match`; unclear steps are split (eigenvalues only, all
     pairs at once) down to a depth limit.  Returns ``p`` (E, N), branch
     ``j`` being root ``wb[p[j]]``, and an ``unresolved`` flag per pair.
+    ``drop`` (E, k) are stationary roots left out of the tracking (see
+    :func:`_stationary`); the midpoint eigenvalues lose them too.
     """
     wa = H[:, 2]
     pred = _extrapolate(T, H, nh, bt.t(qb))
@@ -1777,12 +1806,15 @@ def _chain(bt: _Batch, var, H, T, nh, qa, qb, wb, depth, dq_min):
         qm = 0.5 * (qa[split] + qb[split])
         sv = var[split]
         wm = np.linalg.eigvals(bt.pairs(sv, qm))
+        ds = None if drop is None else drop[split]
+        if ds is not None:
+            wm = _without(wm, ds)
         Hs, Ts, ns = H[split], T[split], nh[split]
-        p1, u1 = _chain(bt, sv, Hs, Ts, ns, qa[split], qm, wm, depth + 1, dq_min)
+        p1, u1 = _chain(bt, sv, Hs, Ts, ns, qa[split], qm, wm, depth + 1, dq_min, ds)
         wm_b = np.take_along_axis(wm, p1, axis=1)
         H2 = np.concatenate([Hs[:, 1:], wm_b[:, None]], axis=1)
         T2 = np.concatenate([Ts[:, 1:], bt.t(qm)[:, None]], axis=1)
-        p2, u2 = _chain(bt, sv, H2, T2, np.minimum(ns + 1, 3), qm, qb[split], wb[split], depth + 1, dq_min)
+        p2, u2 = _chain(bt, sv, H2, T2, np.minimum(ns + 1, 3), qm, qb[split], wb[split], depth + 1, dq_min, ds)
         p[split] = p2
         unresolved[split] = u1 | u2
         perm[split] = True
@@ -1811,13 +1843,45 @@ def _sweep_inputs(GM, GB, GK, A0, A1, A2, D, E, R, b, condition, V, rho):
     return _Batch(GM, GB, GK, A0[:, :n], A1[:, :n], A2[:, :n], D, E[:, :n], R, b, Vf, rh)
 
 
+def _stationary(W0: np.ndarray, W: np.ndarray) -> np.ndarray:
+    """Columns of ``W0`` (N_var, N) that recur, to round-off, among the roots ``W`` (N_var, n_q, N) at every point.
+
+    Such roots do not depend on ``q`` (e.g. the uncontrollable difference
+    modes of identical actuators fed one command): they never cross the
+    axis and need no tracking.  A value repeated ``m`` times in ``W0`` but
+    found only ``k < m`` times at some point (a moving root leaving from the
+    stationary ones) marks ``k`` of its columns.
+    """
+    tol = _COINCIDENT * np.maximum(np.abs(W0).max(axis=1), 1e-300)[:, None, None]
+    C0 = np.abs(W0[:, :, None] - W0[:, None, :]) <= tol
+    rank = np.tril(C0, k=-1).sum(axis=2)  # earlier columns with the same value
+    cnt = C0.sum(axis=2)
+    for i in range(W.shape[1]):
+        cnt = np.minimum(cnt, (np.abs(W[:, i, :, None] - W0[:, None, :]) <= tol).sum(axis=1))
+        if not cnt.any():
+            break
+    return rank < cnt
+
+
+def _without(w: np.ndarray, drop: np.ndarray) -> np.ndarray:
+    """``w`` (..., N) without, per row, the root nearest each of ``drop`` (..., k): shape (..., N - k)."""
+    w = w.copy()
+    gone = np.zeros(w.shape, bool)
+    for j in range(drop.shape[-1]):
+        d = np.where(gone, np.inf, np.abs(w - drop[..., j:j + 1]))
+        np.put_along_axis(gone, d.argmin(axis=-1)[..., None], True, axis=-1)
+    return w[~gone].reshape(w.shape[:-1] + (w.shape[-1] - drop.shape[-1],))
+
+
 def _track_batch(bt: _Batch, grid: np.ndarray, W0: np.ndarray, chunk: int = 256):
     """Tracked branch roots of every variation on the shared grid, shape (N_var, n_q, N), and unresolved counts.
 
     Eigenvalues of every variation at every grid point come from stacked
     :func:`numpy.linalg.eigvals` calls (in chunks of variations to bound
     memory); steps are matched one after the other, vectorized over the
-    variations, with the branch predictions of :func:`_chain`.
+    variations, with the branch predictions of :func:`_chain`.  Stationary
+    roots (:func:`_stationary`; the same number in every variation of a
+    chunk) are left out of the matching and keep their value.
     """
     nv, N = W0.shape
     nq = grid.size
@@ -1833,22 +1897,40 @@ def _track_batch(bt: _Batch, grid: np.ndarray, W0: np.ndarray, chunk: int = 256)
         ne = var.size
         sub = bt.subset(sl)
         W = np.linalg.eigvals(sub.grid(grid[1:]))  # (ne, nq - 1, N)
-        H = np.zeros((ne, 3, N), complex)
+        w0 = W0[sl]
+        origin = sub.origin(w0) if matched else None
+        stat = _stationary(w0, W)
+        k = stat.sum(axis=1)
+        keep = None
+        drop = None
+        if k.max() > 0 and k.min() == k.max():
+            keep = np.nonzero(~stat)[1].reshape(ne, N - k[0])
+            drop = w0[stat].reshape(ne, k[0])
+            roots[sl, 1:] = w0[:, None, :]  # stationary columns keep their value
+            W = _without(W, drop[:, None, :])
+            w0 = np.take_along_axis(w0, keep, axis=1)
+            if matched:
+                origin = np.take_along_axis(origin, keep, axis=1)
+        Nt = w0.shape[1]
+        H = np.zeros((ne, 3, Nt), complex)
         T = np.zeros((ne, 3))
-        H[:, 2] = W0[sl]
+        H[:, 2] = w0
         T[:, 2] = tg[0]
         nh = np.ones(ne, int)
         if matched:
             # Virtual point at V = 0: the lag roots start at s = 0 and grow like V.
-            H[:, 1] = sub.origin(W0[sl])
+            H[:, 1] = origin
             T[:, 1] = 0.0
             nh[:] = 2
         lvar = np.arange(ne)
         for i in range(nq - 1):
             p, u = _chain(sub, lvar, H, T, nh, np.full(ne, grid[i]), np.full(ne, grid[i + 1]), W[:, i],
-                          0, dq_min)
+                          0, dq_min, drop)
             wt = np.take_along_axis(W[:, i], p, axis=1)
-            roots[sl, i + 1] = wt
+            if keep is None:
+                roots[sl, i + 1] = wt
+            else:
+                np.put_along_axis(roots[sl, i + 1], keep, wt, axis=1)
             unresolved[sl] += u
             H = np.concatenate([H[:, 1:], wt[:, None]], axis=1)
             T = np.concatenate([T[:, 1:], np.full((ne, 1), tg[i + 1])], axis=1)
