@@ -618,8 +618,13 @@ def _plant_stack(aero, GM, GB, GK, Mx, q, c1, c2, vb):
               qe * A0[:, n:], c1e * A1[:, n:], c2e * A2[:, n:] + Mx]
     bs = np.broadcast_shapes(Mbar.shape[:-2], *(x.shape[:-2] for x in blocks))
     rhs = np.concatenate([np.broadcast_to(x, bs + x.shape[-2:]) for x in blocks], axis=-1)
+    c2a = np.asarray(c2)
     try:
-        S = np.linalg.solve(np.broadcast_to(Mbar, bs + (n, n)), rhs)
+        if c2a.size > 1 and np.all(c2a == c2a.flat[0]):
+            # Matched flight: c2 = rho b^2 / 2 for every q, one M_bar per case.
+            S = np.linalg.inv(GM + c2a.flat[0] * A2[:, :n]) @ rhs
+        else:
+            S = np.linalg.solve(np.broadcast_to(Mbar, bs + (n, n)), rhs)
     except np.linalg.LinAlgError as exc:
         raise ValueError("GM: M_bar = GM + q b^2/V^2 A2 is singular") from exc
     A_p = np.zeros(bs + (Np, Np), S.dtype)
@@ -675,11 +680,12 @@ def _law_arrays(law: ControlLaw):
     return law.A_c, law.B_c, law.C_c, law.D_c
 
 
-def _close(A, B, C, D, n_c: int, law):
+def _close(A, B, C, D, n_c: int, law, state_only: bool = False):
     """Positive feedback ``delta_c = K(s) y + r`` around ``(A, B, C, D)`` (first ``n_c`` inputs).
 
     ``law`` is a :class:`ControlLaw` or its ``(A_c, B_c, C_c, D_c)``; every
-    array may carry leading stack axes, broadcast against each other.
+    array may carry leading stack axes, broadcast against each other.  With
+    ``state_only`` only the closed-loop state matrix is formed (B, C, D are None).
     """
     Ac, Bc, Cc, Dc = _law_arrays(law) if isinstance(law, ControlLaw) else law
     B1, B2 = B[..., :n_c], B[..., n_c:]
@@ -698,6 +704,8 @@ def _close(A, B, C, D, n_c: int, law):
     Acl[..., :Nx, Nx:] = B1 @ Kuc
     Acl[..., Nx:, :Nx] = Bc @ (C + D1 @ KuX)
     Acl[..., Nx:, Nx:] = Ac + Bc @ D1 @ Kuc
+    if state_only:
+        return Acl, None, None, None
     Bcl = np.zeros(bs + (Nx + Nc, B.shape[-1]), dt)
     Bcl[..., :Nx, :n_c] = B1 @ Kur
     Bcl[..., :Nx, n_c:] = B2 + B1 @ Kuw
@@ -713,7 +721,7 @@ def _close(A, B, C, D, n_c: int, law):
 def _closed_matrix(aero, ctx, law, GM, GB, GK, Mx, q, c1, c2, vb):
     """Closed-loop system matrix of a stack of cases (shapes as :func:`_plant_stack`)."""
     A_p, B_u = _plant_stack(aero, GM, GB, GK, Mx, q, c1, c2, vb)
-    return _close(*_open_loop_stack(ctx, A_p, B_u), ctx["n_c"], law)[0]
+    return _close(*_open_loop_stack(ctx, A_p, B_u), ctx["n_c"], law, state_only=True)[0]
 
 
 def open_loop_system(system, q, V, actuators, sensors, *, M_cb=None):
