@@ -3,19 +3,24 @@
 from __future__ import annotations
 
 from fastapi import Depends, Request, Security
+from fastapi.concurrency import run_in_threadpool
 from fastapi.security import APIKeyHeader
 
 from app.services.context import Context
-from app.services.tenants import Principal, authenticate
+from app.services.tenants import Principal, authenticate, cached_principal
 
 api_key_header = APIKeyHeader(name="X-API-Key", auto_error=False, description="Your Fictus API key.")
 
 
-def get_ctx(request: Request) -> Context:
+async def get_ctx(request: Request) -> Context:
     return request.app.state.ctx
 
 
-def get_principal(key: str | None = Security(api_key_header), ctx: Context = Depends(get_ctx)) -> Principal:
-    principal = authenticate(ctx, key)
+async def get_principal(key: str | None = Security(api_key_header), ctx: Context = Depends(get_ctx)) -> Principal:
+    # A cached key is resolved on the event loop (no I/O, no thread hop); a miss reads the
+    # database in the thread pool.
+    principal = cached_principal(ctx, key)
+    if principal is None:
+        principal = await run_in_threadpool(authenticate, ctx, key)
     ctx.limiter.take(principal.key_id)
     return principal

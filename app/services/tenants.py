@@ -65,14 +65,19 @@ def revoke_key(ctx: Context, key_id: str) -> None:
     ctx.auth.clear()
 
 
-def authenticate(ctx: Context, key: str | None) -> Principal:
-    """Resolve an API key to its tenant; the result is cached for a short TTL."""
+def cached_principal(ctx: Context, key: str | None) -> Principal | None:
+    """The principal of a recently authenticated key, without touching the database (None on a miss)."""
     if not key:
         raise Unauthorized("missing API key: send it in the X-API-Key header", field="X-API-Key")
-    digest = hash_key(key)
-    cached = ctx.auth.get(digest)
+    return ctx.auth.get(hash_key(key))
+
+
+def authenticate(ctx: Context, key: str | None) -> Principal:
+    """Resolve an API key to its tenant; the result is cached for a short TTL."""
+    cached = cached_principal(ctx, key)
     if cached is not None:
         return cached
+    digest = hash_key(key)
     with ctx.db.session() as s:
         row = s.scalar(select(ApiKey).where(ApiKey.key_hash == digest))
         if row is None or row.revoked_at is not None or not hmac.compare_digest(row.key_hash, digest):
