@@ -485,10 +485,17 @@ def _maybe_close(tol: np.ndarray, *ws) -> np.ndarray:
 
 def _separation(w: np.ndarray) -> np.ndarray:
     """Distance from each root to the nearest other root of the same set that it does not coincide with."""
+    return _spacing(w)[0]
+
+
+def _spacing(w: np.ndarray):
+    """:func:`_separation` and, per set, whether two of its roots coincide (a repeated root)."""
     d = np.abs(w[..., :, None] - w[..., None, :])
     tol = _COINCIDENT * np.maximum(np.abs(w).max(axis=-1), 1e-300)
-    d[d <= tol[..., None, None]] = np.inf
-    return d.min(axis=-1) if w.shape[-1] > 1 else np.full(w.shape, np.inf)
+    same = d <= tol[..., None, None]
+    d[same] = np.inf
+    repeated = same.sum(axis=(-1, -2)) > w.shape[-1]
+    return (d.min(axis=-1) if w.shape[-1] > 1 else np.full(w.shape, np.inf)), repeated
 
 
 def _extrapolate(T: np.ndarray, Y: np.ndarray, n_hist: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -513,7 +520,7 @@ def _extrapolate(T: np.ndarray, Y: np.ndarray, n_hist: np.ndarray, t: np.ndarray
     return np.where(np.isfinite(out), out, y2)
 
 
-def _step_match(wa, wb, pred, sep_a, sep_b):
+def _step_match(wa, wb, pred, sep_a, sep_b, rep_a=None, rep_b=None):
     """Nearest-neighbour assignment of the roots ``wa`` to ``wb`` from their predictions, shape (E, N).
 
     Returns ``p`` (root ``r`` of ``wa`` is root ``p[r]`` of ``wb``) and per
@@ -522,7 +529,9 @@ def _step_match(wa, wb, pred, sep_a, sep_b):
     root displacement over the distance to the nearest other root at either
     end (a step of the order of the local root spacing may hide a veering);
     ``sign``, True where a matched real part changes sign; ``perm``, False
-    where the nearest neighbours do not form a permutation.
+    where the nearest neighbours do not form a permutation.  ``rep_a, rep_b``
+    (from :func:`_spacing`) say which rows hold repeated roots; without them
+    the rows are screened by :func:`_maybe_close`.
     """
     E, N = wa.shape
     ee = np.arange(E)[:, None]
@@ -537,7 +546,12 @@ def _step_match(wa, wb, pred, sep_a, sep_b):
     alt_col = np.take_along_axis(Dx.min(axis=1), p, axis=1)
     still_r = np.zeros((E, N), bool)
     still_c = still_r.copy()
-    close = np.flatnonzero(_maybe_close(tol, wa, wb) | _maybe_close(tol, pred))
+    if rep_a is None or rep_b is None:
+        close = _maybe_close(tol, wa, wb) | _maybe_close(tol, pred)
+    else:
+        # Repeated roots at either end, or a root predicted to round-off (a stationary one).
+        close = rep_a | rep_b | np.any(best <= tol[:, None], axis=1)
+    close = np.flatnonzero(close)
     if close.size:
         # Repeated or stationary roots (see _match_repeated).
         pred, sep_a, sep_b = pred.copy(), sep_a.copy(), sep_b.copy()
@@ -572,8 +586,8 @@ def _step_match(wa, wb, pred, sep_a, sep_b):
     mv = np.abs(wbp - wa)
     # A root growing by the predicted factor (lag roots from a tiny q_ref grow like V) keeps its
     # spacing in proportion.
-    with np.errstate(divide="ignore", invalid="ignore"):
-        grow = np.nan_to_num(np.abs(pred) / np.abs(wa), nan=1.0, posinf=1.0)
+    mag_a = np.abs(wa)
+    grow = np.divide(np.abs(pred), mag_a, out=np.ones(wa.shape), where=mag_a > 0.0)
     sep = np.minimum(sep_a * np.maximum(grow, 1.0), np.take_along_axis(sep_b, p, axis=1))
     mag = np.abs(wa).max(axis=1, initial=0.0)
     still = mv <= 1e-12 * np.maximum(mag, 1e-300)[:, None]
@@ -872,7 +886,7 @@ class _Track:
         self.q = q
         self.t = sweep.t(q)
         self.W = W
-        self.sep = _separation(W)
+        self.sep, self.rep = _spacing(W)
         ns, N = W.shape[0] - 1, W.shape[1]
         self.P = np.tile(np.arange(N), (ns, 1))
         self.Pinv = self.P.copy()
@@ -903,7 +917,8 @@ class _Track:
         Y[:, 0] = np.take_along_axis(W[np.maximum(i - 2, 0)], idx2, axis=1)
         nh = 1 + h1 + h2
         pred = _extrapolate(T, Y, nh, self.t[i + 1])
-        p, ratio, step, sign, perm, det = _step_match(W[i], W[i + 1], pred, self.sep[i], self.sep[i + 1])
+        p, ratio, step, sign, perm, det = _step_match(W[i], W[i + 1], pred, self.sep[i], self.sep[i + 1],
+                                                      self.rep[i], self.rep[i + 1])
         # Without history (first pass) only the first step can be settled by pairs.
         e = np.flatnonzero(_unclear(ratio, step, sign, perm) & ((nh >= 2) | (i == 0)))
         if e.size:
@@ -941,7 +956,9 @@ class _Track:
         self.q = np.insert(self.q, pos, qm)
         self.t = np.insert(self.t, pos, self.sweep.t(qm))
         self.W = np.insert(self.W, pos, Wm, axis=0)
-        self.sep = np.insert(self.sep, pos, _separation(Wm), axis=0)
+        sep_m, rep_m = _spacing(Wm)
+        self.sep = np.insert(self.sep, pos, sep_m, axis=0)
+        self.rep = np.insert(self.rep, pos, rep_m, axis=0)
         for name in ("P", "Pinv", "pred", "ratio", "step", "sign", "perm", "fixed"):
             arr = getattr(self, name)
             setattr(self, name, np.insert(arr, pos, arr[steps], axis=0))
@@ -1789,7 +1806,8 @@ def _chain(bt: _Batch, var, H, T, nh, qa, qb, wb, depth, dq_min, drop=None):
     """
     wa = H[:, 2]
     pred = _extrapolate(T, H, nh, bt.t(qb))
-    p, ratio, step, sign, perm, det = _step_match(wa, wb, pred, _separation(wa), _separation(wb))
+    (sep_a, rep_a), (sep_b, rep_b) = _spacing(wa), _spacing(wb)
+    p, ratio, step, sign, perm, det = _step_match(wa, wb, pred, sep_a, sep_b, rep_a, rep_b)
     unclear = _unclear(ratio, step, sign, perm)
     tb = bt.t(qb)
     e = np.flatnonzero(unclear)
