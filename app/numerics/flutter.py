@@ -896,7 +896,13 @@ class _Track:
         self.sign = np.zeros(ns, bool)
         self.perm = np.zeros(ns, bool)
         self.fixed = np.zeros(ns, bool)
+        # Nearest neighbours seed the history of the first pass (every step is then computed
+        # from predictions; a wrong seed only costs a further pass).
+        p0 = np.abs(W[:-1, :, None] - W[1:, None, :]).argmin(axis=2)
+        ok = np.all(np.sort(p0, axis=1) == np.arange(N), axis=1)
+        self.P[ok], self.Pinv[ok], self.perm[ok] = p0[ok], np.argsort(p0[ok], axis=1), True
         if origin is not None:
+            self.P[0], self.Pinv[0] = np.arange(N), np.arange(N)
             self.perm[0] = self.fixed[0] = True
 
     def _compute(self, i):
