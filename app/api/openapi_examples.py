@@ -336,15 +336,15 @@ _FREQUENCIES = {
 _ROOT_LOCUS = {
     "model_id": MODEL_ID,
     "variation": {"k_theta": K_THETA_DECOUPLED},
-    "dynamic_pressure": [7.4112e-05, 0.6125, 1.3821],
-    "velocity": [0.011, 1.0, 1.5022],
+    "dynamic_pressure": [7.4112e-05, 0.6125, 12.926],
+    "velocity": [0.011, 1.0, 4.5939],
     "branches": [
-        {"kind": "structural", "mode": 1, "re": [-0.19542, -0.24519, -0.27142], "im": [19.635, 19.635, 19.635],
-         "frequency_hz": [3.125, 3.125, 3.125], "damping_ratio": [0.0099521, 0.012484, 0.013817]},
-        {"kind": "structural", "mode": 2, "re": [-0.31642, -0.32629, -0.33131], "im": [31.661, 31.661, 31.661],
-         "frequency_hz": [5.0391, 5.0391, 5.0391], "damping_ratio": [0.0099935, 0.010305, 0.010463]},
+        {"kind": "structural", "mode": 1, "re": [-0.19542, -0.24519, -0.4591], "im": [19.635, 19.635, 19.687],
+         "frequency_hz": [3.125, 3.125, 3.1332], "damping_ratio": [0.0099521, 0.012484, 0.023314]},
+        {"kind": "structural", "mode": 2, "re": [-0.31642, -0.32629, -0.36242], "im": [31.661, 31.661, 31.661],
+         "frequency_hz": [5.0391, 5.0391, 5.0391], "damping_ratio": [0.0099935, 0.010305, 0.011441]},
     ],
-    "unresolved_steps": 247,
+    "unresolved_steps": 0,
 }
 
 _STATE_SPACE = {

@@ -563,23 +563,25 @@ def _step_match(wa, wb, pred, sep_a, sep_b, rep_a=None, rep_b=None):
     alt = np.minimum(alt_row, alt_col)
     with np.errstate(divide="ignore", invalid="ignore"):
         r = np.where(alt > 0.0, best / alt, np.where(best > 0.0, np.inf, 0.0))
-    perm = np.all(np.sort(p, axis=1) == rr, axis=1)
-    wbp = np.take_along_axis(wb, p, axis=1)
     # Real roots cannot pass each other without colliding, and a collision's pair returns
-    # to the axis in the same order (the upper member is the larger real root), so moving
-    # real roots that all stay real in their order along the axis are matched for certain.
+    # to the axis in the same order (the upper member is the larger real root).  So where
+    # the moving real roots at both ends are equally many and no complex root is matched
+    # to a real one (no pair left or reached the axis), the real roots are matched in
+    # their order along the axis, for certain.
     real_a = moving & (np.abs(wa.imag) <= tol[:, None])
     real_b = ~still_c & (np.abs(wb.imag) <= tol[:, None])
-    to_real = np.take_along_axis(real_b, p, axis=1)
-    key = np.where(real_a, wa.real, np.inf)
-    srt = np.argsort(key, axis=1, kind="stable")
-    seq = np.take_along_axis(np.where(real_a, wbp.real, np.inf), srt, axis=1)
     n_real = real_a.sum(axis=1)
-    inside = np.arange(N - 1)[None, :] < (n_real - 1)[:, None]
-    with np.errstate(invalid="ignore"):
-        rising = np.diff(seq, axis=1) >= 0.0
-    ordered = (np.all(real_a == (real_a & to_real), axis=1) & (n_real == real_b.sum(axis=1))
-               & np.all(~inside | rising, axis=1))
+    to_real = np.take_along_axis(real_b, p, axis=1)
+    ordered = (n_real == real_b.sum(axis=1)) & ~np.any(~real_a & moving & to_real, axis=1) & (n_real > 0)
+    e = np.flatnonzero(ordered)
+    if e.size:
+        ka = np.argsort(np.where(real_a[e], wa[e].real, np.inf), axis=1, kind="stable")
+        kb = np.argsort(np.where(real_b[e], wb[e].real, np.inf), axis=1, kind="stable")
+        rank = np.argsort(ka, axis=1)  # position of each root of wa along the axis
+        by_order = np.take_along_axis(kb, rank, axis=1)
+        p[e] = np.where(real_a[e], by_order, p[e])
+    perm = np.all(np.sort(p, axis=1) == rr, axis=1)
+    wbp = np.take_along_axis(wb, p, axis=1)
     sure = still_r | (ordered[:, None] & real_a)
     r = np.where(sure, 0.0, r)
     ratio = r.max(axis=1, initial=0.0)

@@ -395,3 +395,34 @@ def test_crossing_slope_matched_equals_finite_difference(typical_section_tables)
     # At the located q the real part vanishes to the location tolerance: |Re| <= slope * q_rtol * q.
     w = np.linalg.eigvals(sys_.state_matrices(FlightConditions.matched_from_q([f.q], 1.0))[0])
     assert abs(w[np.argmin(np.abs(w - f.eigenvalue))].real) <= abs(f.slope) * 1e-6 * f.q
+
+
+def test_roger_repeated_lag_roots_are_tracked_without_ambiguity(typical_section_tables):
+    """Roger's lag roots repeat once per mode and split as q grows: real roots in order.
+
+    Each of the 4 lag roots appears twice (one lag state per mode) and coincides at
+    q = 0; the copies separate along the real axis.  Real roots cannot pass one another
+    without colliding, so their order settles the assignment: the locus has no
+    ambiguous step, and flutter still meets the published value (0.3 %).
+    """
+    from app.numerics.rfa import fit_roger
+
+    M, K, k, Q = typical_section_tables
+    fit = fit_roger(k, Q, [-0.1, -0.3, -0.6, -1.2])
+    assert fit.R.size == 8 and np.unique(fit.R).size == 4
+    sys_ = AeroelasticSystem.from_rfa(M, np.zeros((2, 2)), K, fit, b=1.0, k_range=(k[0], k[-1]))
+    res = flutter_search(sys_, V_range=(0.0, 3.0), condition="matched", rho=1.0)
+    assert res.root_locus.unresolved_steps == 0
+    assert res.flutter.V == pytest.approx(U_F_PUBLISHED, rel=3e-3)
+    loc = root_locus(sys_, V_range=(0.0, 3.0), condition="matched", rho=1.0, n_points=200)
+    assert loc.unresolved_steps == 0
+    # Lag branches stay real and keep their order along the axis at every point.
+    lags = loc.roots[:, loc.lags()]
+    assert np.all(np.abs(lags.imag) <= 1e-9 * np.abs(lags).max())
+    order = np.argsort(lags[1].real)
+    assert np.all(np.diff(lags[1:, order].real, axis=1) >= -1e-12)
+    s = np.array([0.8, 1.0, 1.25])
+    sw = flutter_sweep(M, np.zeros((2, 2)), K[None] * s[:, None, None], fit.A0, fit.A1, fit.A2, fit.D, fit.E,
+                       fit.R, 1.0, V_range=(0.0, 3.0), condition="matched", rho=1.0, k_range=(k[0], k[-1]))
+    assert np.all(sw.unresolved_steps == 0)
+    assert sw.q_F[1] == pytest.approx(res.flutter.q, rel=2e-6)
