@@ -493,23 +493,19 @@ class ClosedLoopModel:
     actuator: Actuator
 
     def flutter(self, gain: float, *, V_range=None, rho: float = RHO_SEA_LEVEL,
-                n_points: int = 41, max_points: int | None = None):
+                n_points: int = 25, max_points: int | None = None):
         """Closed-loop flutter with ``beta_c = gain theta_tip'`` (matched sweep).
 
         ``V_range`` defaults to
         :func:`app.examples.wing_aero.flight_condition`'s 0-110 m/s, ``rho``
         to sea level.  Returns the :class:`~app.numerics.flutter.FlutterResult`
-        of :func:`app.numerics.control.closed_loop_flutter`.  ``max_points``
-        defaults to ``2 n_points``: Roger's lag roots are repeated ``n``
-        times, so the root assignment among those (stable, real) roots stays
-        ambiguous at any step and further splitting only costs time, while
-        the structural branches that cross the axis are well separated.
+        of :func:`app.numerics.control.closed_loop_flutter` (``n_points``,
+        ``max_points`` as there).
         """
-        mp = 2 * int(n_points) if max_points is None else max_points
         V_range = flight_condition().V_range if V_range is None else V_range
         return closed_loop_flutter(self.system, [self.actuator], self.C_s, pitch_rate_law(gain),
                                    V_range=V_range, condition="matched", rho=rho, M_cb=self.M_cb,
-                                   n_points=n_points, max_points=mp)
+                                   n_points=n_points, max_points=max_points)
 
 
 @dataclass(frozen=True, eq=False)

@@ -121,9 +121,7 @@ def results(wing, flap, fm, fc):
 
     Single-threaded BLAS: the ~100-state eigenproblems are far too small to
     gain from threads, and on a busy 2-core machine thread contention made
-    the sweeps up to 50 times slower.  ``max_points = 2 n_points`` as in
-    :meth:`ClosedLoopModel.flutter`: Roger's repeated lag roots keep every
-    step "ambiguous" among themselves, refining further changes nothing.
+    the sweeps up to 50 times slower.
     """
     out = {}
     with threadpool_limits(1):
@@ -131,8 +129,7 @@ def results(wing, flap, fm, fc):
             kt = r * wing.k_theta
             d = _direct(wing, flap, kt)
             for name, m in (("fm", fm.model(kt)), ("direct", d["model"])):
-                ol = flutter_search(m.system, V_range=fc.V_range, condition="matched", rho=fc.rho,
-                                    n_points=41, max_points=82).flutter
+                ol = flutter_search(m.system, V_range=fc.V_range, condition="matched", rho=fc.rho).flutter
                 out[r, name] = dict(open=ol, zero=m.flutter(0.0).flutter,
                                     closed=m.flutter(PITCH_RATE_GAIN).flutter, model=m, direct=d)
     return out
