@@ -549,8 +549,8 @@ def _step_match(wa, wb, pred, sep_a, sep_b, rep_a=None, rep_b=None):
     if rep_a is None or rep_b is None:
         close = _maybe_close(tol, wa, wb) | _maybe_close(tol, pred)
     else:
-        # Repeated roots at either end, or a root predicted to round-off (a stationary one).
-        close = rep_a | rep_b | np.any(best <= tol[:, None], axis=1)
+        # Repeated roots at either end, or a root that has not moved (a stationary one).
+        close = rep_a | rep_b | np.any(np.abs(np.take_along_axis(wb, p, axis=1) - wa) <= tol[:, None], axis=1)
     close = np.flatnonzero(close)
     if close.size:
         # Repeated or stationary roots (see _match_repeated).
@@ -1882,8 +1882,11 @@ def _stationary(W0: np.ndarray, W: np.ndarray) -> np.ndarray:
     C0 = np.abs(W0[:, :, None] - W0[:, None, :]) <= tol
     rank = np.tril(C0, k=-1).sum(axis=2)  # earlier columns with the same value
     cnt = C0.sum(axis=2)
-    for i in range(W.shape[1]):
-        cnt = np.minimum(cnt, (np.abs(W[:, i, :, None] - W0[:, None, :]) <= tol).sum(axis=1))
+    ne, nq, N = W.shape
+    step = max(1, (1 << 18) // max(ne * N * N, 1))  # grid points per pass, bounding the temporary
+    for i in range(0, nq, step):
+        near = np.abs(W[:, i:i + step, :, None] - W0[:, None, None, :]) <= tol[:, None]
+        cnt = np.minimum(cnt, near.sum(axis=2).min(axis=1))
         if not cnt.any():
             break
     return rank < cnt
