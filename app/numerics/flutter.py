@@ -16,9 +16,14 @@ Wieseman 1994).  This module
   close (a coalescence or a veering: a branch point of ``lambda(q)`` just
   off the real axis) single-branch predictions fail but the pair's mean
   and squared half-difference stay analytic, so the pair is assigned by
-  continuing the square root of their interpolant across the step.  Only
-  steps still unclear are split (midpoint eigenvalues of all of them in
-  one call, level by level),
+  continuing the square root of their interpolant across the step.  Moving
+  real roots are matched in their order along the axis when no pair leaves
+  or reaches it (real roots cannot pass without colliding); coincident
+  roots (Roger's lags, repeated per mode) are interchangeable; stationary
+  roots (present at every point, e.g. the uncontrollable modes of identical
+  actuators fed one command) are left out of the matching.  Only steps
+  still unclear are split (midpoint eigenvalues of all of them in one call,
+  level by level),
 * names each branch by its ``q = 0`` root: structural branches by mode
   number (ascending undamped natural frequency of ``GK, GM``, Eq. 23),
   aerodynamic lag branches by their lag root ``(V/b) R_j``,
@@ -529,7 +534,9 @@ def _step_match(wa, wb, pred, sep_a, sep_b, rep_a=None, rep_b=None):
     root displacement over the distance to the nearest other root at either
     end (a step of the order of the local root spacing may hide a veering);
     ``sign``, True where a matched real part changes sign; ``perm``, False
-    where the nearest neighbours do not form a permutation.  ``rep_a, rep_b``
+    where the nearest neighbours do not form a permutation.  Moving real
+    roots are matched in their order along the axis (and trusted) where both
+    ends have equally many and no complex root is matched to a real one.  ``rep_a, rep_b``
     (from :func:`_spacing`) say which rows hold repeated roots; without them
     the rows are screened by :func:`_maybe_close`.
     """
