@@ -103,6 +103,7 @@ from .flutter import (
     _check_counts,
     _crossings_on_locus,
     _dcoeffs,
+    _flight_coeffs,
     _identify,
     _identify_batch,
     _k_range,
@@ -663,16 +664,11 @@ def _open_loop_stack(ctx, A_p, B_u):
     return A, B, C, D
 
 
-def _coefficients(q, V, b):
-    q, V = np.asarray(q, dtype=float), np.asarray(V, dtype=float)
-    return q * b / V, q * b * b / V**2, V / b
-
-
 def _open_loop(system, ctx, q: float, V: float):
     """Plant in series with the actuators at one flight condition: inputs ``[delta_c; w_g3]``, outputs ``y``."""
     s = system
-    c1, c2, vb = _coefficients(q, V, s.b)
-    A_p, B_u = _plant_stack(_aero_parts(s), s.GM, s.GB, s.GK, ctx["Mx"], np.float64(q), c1, c2, vb)
+    q = np.float64(q)
+    A_p, B_u = _plant_stack(_aero_parts(s), s.GM, s.GB, s.GK, ctx["Mx"], q, *_flight_coeffs(None, s.b, q, np.float64(V)))
     return _open_loop_stack(ctx, A_p, B_u)
 
 
@@ -847,9 +843,8 @@ def closed_loop_state_matrix(system, q, V, actuators, sensors, law, *, M_cb=None
     ctx = _setup(system, actuators, sensors, M_cb)
     law = _check_law(law, ctx["n_c"], ctx["C_s"].shape[0])
     q1, V1, scalar = _flight(q, V)
-    c1, c2, vb = _coefficients(q1, V1, system.b)
     out = _closed_matrix(_aero_parts(system), ctx, _law_arrays(law), system.GM, system.GB, system.GK, ctx["Mx"],
-                         q1, c1, c2, vb)
+                         q1, *_flight_coeffs(None, system.b, q1, V1))
     return out[0] if scalar else out
 
 
@@ -1242,13 +1237,6 @@ def discrete_gust(t, *, amplitude: float, duration: float, t0: float = 0.0) -> n
 # ---------------------------------------------------------------------------
 # closed-loop flutter search
 # ---------------------------------------------------------------------------
-def _flight_coeffs(rho, b, q, V):
-    """``c1 = q b / V, c2 = q b^2 / V^2, vb = V / b`` along the sweep (matched: finite at ``V = 0``)."""
-    if rho is not None:
-        return 0.5 * rho * V * b, np.full(np.shape(q), 0.5 * rho * b * b), V / b
-    return q * b / V, q * b * b / V**2, V / b
-
-
 def _complex_step(build, q, c1, c2, vb, dc1, dc2, dvb):
     """``A`` and ``dA/dq`` along the sweep from one complex evaluation of ``build(q, c1, c2, vb)``.
 

@@ -318,6 +318,17 @@ class FlutterResult:
 # ---------------------------------------------------------------------------
 # sweep definition
 # ---------------------------------------------------------------------------
+def _flight_coeffs(rho, b, q, V):
+    """``c1 = q b / V, c2 = q b^2 / V^2, vb = V / b`` of Eq. 14 along the sweep.
+
+    Matched flight (``rho`` given) writes them as ``c1 = rho V b / 2, c2 =
+    rho b^2 / 2``, finite at ``V = 0``.
+    """
+    if rho is not None:
+        return 0.5 * rho * V * b, np.full(np.shape(q), 0.5 * rho * b * b), V / b
+    return q * b / V, q * b * b / V**2, V / b
+
+
 def _dcoeffs(rho, b, V):
     """``d(c1, c2, V/b)/dq`` along the sweep, ``c1 = q b / V``, ``c2 = q b^2 / V^2`` (Eq. 14)."""
     V = np.asarray(V, dtype=float)
@@ -328,8 +339,25 @@ def _dcoeffs(rho, b, V):
     return np.full(V.shape, b) / V, np.full(V.shape, b * b) / V**2, np.zeros(V.shape)
 
 
+class _FlightPath:
+    """The flight-condition law of a sweep: fixed ``V_fixed`` (non-matched) or fixed ``rho`` (matched)."""
+
+    V_fixed: float | None
+    rho: float | None
+
+    def V(self, q):
+        q = np.asarray(q, dtype=float)
+        if self.rho is not None:
+            return np.sqrt(2.0 * np.maximum(q, 0.0) / self.rho)
+        return np.full(q.shape, self.V_fixed)
+
+    def t(self, q):
+        """Grid variable of the branch predictions: ``V`` when matched, ``q`` otherwise."""
+        return self.V(q) if self.rho is not None else np.asarray(q, dtype=float)
+
+
 @dataclass
-class _Sweep:
+class _Sweep(_FlightPath):
     """Flight-condition law ``V(q)`` and the Eq. 14 stack for one system."""
 
     system: AeroelasticSystem
@@ -358,16 +386,6 @@ class _Sweep:
                                             w[~is_lag])
         return infos, order, origin
 
-    def V(self, q):
-        q = np.asarray(q, dtype=float)
-        if self.rho is not None:
-            return np.sqrt(2.0 * np.maximum(q, 0.0) / self.rho)
-        return np.full(q.shape, self.V_fixed)
-
-    def t(self, q):
-        """Grid variable of the branch predictions: ``V`` when matched, ``q`` otherwise."""
-        return self.V(q) if self.rho is not None else np.asarray(q, dtype=float)
-
     def matrices(self, q) -> np.ndarray:
         q = np.atleast_1d(np.asarray(q, dtype=float))
         return self.system._stack(q, self.V(q), self.rho)
@@ -388,16 +406,11 @@ class _Sweep:
         q = np.atleast_1d(np.asarray(q, dtype=float))
         V = self.V(q)
         b = sys_.b
-        if self.rho is not None:
-            c1, c2 = 0.5 * self.rho * V * b, np.full(q.shape, 0.5 * self.rho * b * b)
-        else:
-            c1, c2 = q * b / V, q * b * b / V**2
-        dc1, dc2, dvb = _dcoeffs(self.rho, b, V)
         shp = (q.size, n, n)
         return _assemble_paired_dq(
             np.broadcast_to(sys_.GM, shp), np.broadcast_to(sys_.GB, shp), np.broadcast_to(sys_.GK, shp),
             sys_.A0[:, :n], sys_.A1[:, :n], sys_.A2[:, :n], sys_.D, sys_.E[:, :n], sys_.R,
-            q, c1, c2, V / b, dc1, dc2, dvb,
+            q, *_flight_coeffs(self.rho, b, q, V), *_dcoeffs(self.rho, b, V),
         )
 
 
@@ -831,10 +844,7 @@ def _identify(sweep: "_Sweep", q_ref: float, w) -> tuple[list[BranchInfo], np.nd
     sys_ = sweep.system
     n, b = sys_.n, sys_.b
     V_ref = float(sweep.V(q_ref))
-    if sweep.rho is not None:
-        c1, c2 = 0.5 * sweep.rho * V_ref * b, 0.5 * sweep.rho * b * b
-    else:
-        c1, c2 = q_ref * b / V_ref, q_ref * b * b / V_ref**2
+    c1, c2, _ = _flight_coeffs(sweep.rho, b, q_ref, V_ref)
     Mr = sys_.GM + c2 * sys_.A2[:, :n]
     Z = np.zeros((2 * n, 2 * n))
     Z[:n, n:] = np.eye(n)
@@ -1669,7 +1679,7 @@ class FlutterSweepResult:
 
 
 @dataclass
-class _Batch:
+class _Batch(_FlightPath):
     """Eq. 14 of ``N_var`` structural variations with shared aerodynamics."""
 
     GM: np.ndarray  # (N_var, n, n) generalized mass, Eq. 16
@@ -1693,22 +1703,8 @@ class _Batch:
     def N(self) -> int:
         return 2 * self.n + self.R.size
 
-    def V(self, q):
-        q = np.asarray(q, dtype=float)
-        if self.rho is not None:
-            return np.sqrt(2.0 * np.maximum(q, 0.0) / self.rho)
-        return np.full(q.shape, self.V_fixed)
-
-    def t(self, q):
-        """Grid variable of the branch predictions: ``V`` when matched, ``q`` otherwise."""
-        return self.V(q) if self.rho is not None else np.asarray(q, dtype=float)
-
     def _coeffs(self, q):
-        V = self.V(q)
-        if self.rho is not None:
-            # Matched: c1 = rho V b / 2, c2 = rho b^2 / 2 stay finite at V = 0.
-            return 0.5 * self.rho * V * self.b, np.full(q.shape, 0.5 * self.rho * self.b ** 2), V / self.b
-        return q * self.b / V, q * self.b ** 2 / V ** 2, V / self.b
+        return _flight_coeffs(self.rho, self.b, q, self.V(q))
 
     def grid(self, q):
         """Eq. 14 for every variation at every ``q``, shape (N_var, n_q, N, N)."""
