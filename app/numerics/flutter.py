@@ -486,21 +486,6 @@ def _coincident(w: np.ndarray) -> np.ndarray:
     return np.abs(w[..., :, None] - w[..., None, :]) <= tol[..., None, None]
 
 
-#: Skew of the sort key ``Re + _SKEW Im`` that screens rows for close roots (conjugates stay apart).
-_SKEW = 0.7071
-
-
-def _maybe_close(tol: np.ndarray, *ws) -> np.ndarray:
-    """Rows (axis 0) where two roots of ``ws`` together may lie within ``tol``: a necessary condition, cheap.
-
-    ``|w_i - w_j| <= tol`` implies their keys ``Re + _SKEW Im`` differ by at
-    most ``(1 + _SKEW) tol``, so rows whose sorted keys are farther apart
-    need no pairwise distances.
-    """
-    key = np.sort(np.concatenate([w.real + _SKEW * w.imag for w in ws], axis=1), axis=1)
-    return np.any(np.diff(key, axis=1) <= (1.0 + _SKEW) * tol[:, None], axis=1)
-
-
 def _separation(w: np.ndarray) -> np.ndarray:
     """Distance from each root to the nearest other root of the same set that it does not coincide with."""
     return _spacing(w)[0]
@@ -538,7 +523,7 @@ def _extrapolate(T: np.ndarray, Y: np.ndarray, n_hist: np.ndarray, t: np.ndarray
     return np.where(np.isfinite(out), out, y2)
 
 
-def _step_match(wa, wb, pred, sep_a, sep_b, rep_a=None, rep_b=None):
+def _step_match(wa, wb, pred, sep_a, sep_b, rep_a, rep_b):
     """Nearest-neighbour assignment of the roots ``wa`` to ``wb`` from their predictions, shape (E, N).
 
     Returns ``p`` (root ``r`` of ``wa`` is root ``p[r]`` of ``wb``) and per
@@ -549,9 +534,9 @@ def _step_match(wa, wb, pred, sep_a, sep_b, rep_a=None, rep_b=None):
     ``sign``, True where a matched real part changes sign; ``perm``, False
     where the nearest neighbours do not form a permutation.  Moving real
     roots are matched in their order along the axis (and trusted) where both
-    ends have equally many and no complex root is matched to a real one.  ``rep_a, rep_b``
-    (from :func:`_spacing`) say which rows hold repeated roots; without them
-    the rows are screened by :func:`_maybe_close`.
+    ends have equally many and no complex root is matched to a real one.
+    ``sep_a, rep_a`` and ``sep_b, rep_b`` are :func:`_spacing` of ``wa`` and
+    ``wb`` (root spacing, and which rows hold repeated roots).
     """
     E, N = wa.shape
     ee = np.arange(E)[:, None]
@@ -566,12 +551,9 @@ def _step_match(wa, wb, pred, sep_a, sep_b, rep_a=None, rep_b=None):
     alt_col = np.take_along_axis(Dx.min(axis=1), p, axis=1)
     still_r = np.zeros((E, N), bool)
     still_c = still_r.copy()
-    if rep_a is None or rep_b is None:
-        close = _maybe_close(tol, wa, wb) | _maybe_close(tol, pred)
-    else:
-        # Repeated roots at either end, or a root that has not moved (a stationary one).
-        close = rep_a | rep_b | np.any(np.abs(np.take_along_axis(wb, p, axis=1) - wa) <= tol[:, None], axis=1)
-    close = np.flatnonzero(close)
+    # Repeated roots at either end, or a root that has not moved (a stationary one).
+    unmoved = np.abs(np.take_along_axis(wb, p, axis=1) - wa) <= tol[:, None]
+    close = np.flatnonzero(rep_a | rep_b | unmoved.any(axis=1))
     if close.size:
         # Repeated or stationary roots (see _match_repeated).
         pred, sep_a, sep_b = pred.copy(), sep_a.copy(), sep_b.copy()
