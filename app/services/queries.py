@@ -47,8 +47,7 @@ class CachedModel:
 
     def control_mass(self, values: np.ndarray) -> np.ndarray:
         """M_c of an actual case: M_cb plus the mass variations' coupling (Eq. 11 with Delta M_ba)."""
-        delta = np.asarray(values, dtype=float) - self.basic
-        return self.M_cb + np.tensordot(delta, self.dMc, axes=(0, 0)) if self.dMc.size else self.M_cb
+        return self.control_mass_batch(np.asarray(values, dtype=float)[None])[0]
 
     def control_mass_batch(self, values: np.ndarray) -> np.ndarray:
         """:meth:`control_mass` of every row of ``values``, shape (n_cases, n, n_c)."""
