@@ -226,7 +226,9 @@ def test_login_cookie_flow(client, ctx, tenant):  # noqa: ANN001
     ok = client.post("/login", data={"key": key, "next": f"/models/{mid}"}, follow_redirects=False)
     assert ok.status_code == 303 and ok.headers["location"] == f"/models/{mid}"
     cookie = ok.headers["set-cookie"]
-    assert cookie.startswith("fictus_key=") and "HttpOnly" in cookie and "SameSite=strict" in cookie.replace("Strict", "strict")
+    assert cookie.startswith("fictus_session=fs_") and "HttpOnly" in cookie and "SameSite=strict" in cookie.replace("Strict", "strict")
+    assert key not in cookie, "the cookie carries a session token, never the API key"
+    token = cookie.split(";", 1)[0].split("=", 1)[1]
     page = client.get(f"/models/{mid}")
     assert page.status_code == 200 and _Doc(page.text).ids["model-status"]["text"] == "ready"
     assert client.get("/models").status_code == 200 and mid in client.get("/models").text
@@ -234,15 +236,44 @@ def test_login_cookie_flow(client, ctx, tenant):  # noqa: ANN001
     # No open redirect, no cross-site sign-in.
     ext = client.post("/login", data={"key": key, "next": "//evil.example/x"}, follow_redirects=False)
     assert ext.headers["location"] == "/models"
+    token = ext.headers["set-cookie"].split(";", 1)[0].split("=", 1)[1]   # the browser's current session
     cross = client.post("/login", data={"key": key}, headers={"Origin": "https://evil.example"}, follow_redirects=False)
     assert cross.status_code == 403 and "set-cookie" not in cross.headers
 
     out = client.post("/logout", follow_redirects=False)
     assert out.status_code == 303
     cleared = out.headers["set-cookie"]
-    assert cleared.startswith("fictus_key=") and ("Max-Age=0" in cleared or "expires=" in cleared.lower())
+    assert cleared.startswith("fictus_session=") and ("Max-Age=0" in cleared or "expires=" in cleared.lower())
     client.cookies.clear()
     assert client.get(f"/models/{mid}").status_code == 401
+    # Sign-out ends the session on the server: a copy of the old cookie no longer works.
+    stale = client.get(f"/models/{mid}", cookies={"fictus_session": token})
+    assert stale.status_code == 401 and "login-form" in _Doc(stale.text).ids
+
+
+def test_revoking_a_key_ends_its_browser_sessions_and_sessions_expire(client, ctx, tenant, settings):  # noqa: ANN001
+    from datetime import timedelta
+
+    from app.db.models import ApiKey, WebSession
+    from app.services.tenants import revoke_key
+
+    key = client.headers.pop("X-API-Key")
+    ok = client.post("/login", data={"key": key}, follow_redirects=False)
+    token = ok.headers["set-cookie"].split(";", 1)[0].split("=", 1)[1]
+    assert client.get("/models", cookies={"fictus_session": token}).status_code == 200
+    # An expired session is refused even before its key is revoked.
+    with ctx.db.session() as s:
+        row = s.query(WebSession).one()
+        row.expires_at = row.created_at - timedelta(seconds=1)
+    ctx.auth.clear()
+    assert client.get("/models", cookies={"fictus_session": token}).status_code == 401
+    ok = client.post("/login", data={"key": key}, follow_redirects=False)
+    token = ok.headers["set-cookie"].split(";", 1)[0].split("=", 1)[1]
+    assert client.get("/models", cookies={"fictus_session": token}).status_code == 200
+    with ctx.db.session() as s:
+        key_id = s.query(ApiKey).filter(ApiKey.tenant_id == tenant[0]).one().id
+    revoke_key(ctx, key_id)
+    assert client.get("/models", cookies={"fictus_session": token}).status_code == 401
 
 
 def test_wrong_key_401_and_other_tenant_404(client, ctx):  # noqa: ANN001

@@ -102,7 +102,7 @@ def test_model_page_in_headless_chromium(server, browser, tmp_path):  # noqa: AN
     drv.find_element(By.ID, "api-key").send_keys(key)
     drv.find_element(By.CSS_SELECTOR, "#login-form button[type=submit]").click()
     wait.until(lambda d: d.current_url.split("?")[0].endswith(f"/models/{model}"))
-    cookie = drv.get_cookie("fictus_key")
+    cookie = drv.get_cookie("fictus_session")
     assert cookie and cookie["httpOnly"] and cookie["sameSite"] == "Strict"
     assert drv.execute_script("return document.cookie") == ""  # HttpOnly: invisible to scripts
     drv.get_log("browser")  # drain: the two 401 answers above are logged as network errors

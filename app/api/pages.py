@@ -8,9 +8,11 @@ Content-Security-Policy forbids every fetch except inline styles and
 The handlers authenticate and pick the template; :mod:`app.services.pages`
 gathers the data.
 
-Browsers cannot set the ``X-API-Key`` header on a plain navigation, so the
-pages also accept the key from an HttpOnly, SameSite=Strict cookie set by the
-login form.  Handlers are plain ``def``: FastAPI runs them in its thread pool,
+Browsers cannot set the ``X-API-Key`` header on a plain navigation, so signing
+in with a key opens a server-side session (:mod:`app.services.sessions`) whose
+random token travels in an HttpOnly, SameSite=Strict cookie (Secure over
+https); the cookie never carries the key, and sign-out or the key's
+revocation ends the session in every API process.  Handlers are plain ``def``: FastAPI runs them in its thread pool,
 so the numerics (Eq. 23 sweeps, Eq. 14 root loci) never block the event loop.
 """
 
@@ -23,17 +25,16 @@ from fastapi import APIRouter, Depends, Form, Request
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
 
 from app.api.deps import get_ctx
+from app.api.gate import PRINCIPAL
 from app.api.templating import templates
 from app.errors import FictusError, Unauthorized
 from app.services import pages as page_data
 from app.services.context import Context
+from app.services.sessions import COOKIE, create_session, end_session, resolve_session
 from app.services.tenants import Principal, authenticate
 
 router = APIRouter(include_in_schema=False)
 
-COOKIE = "fictus_key"
-"""Name of the cookie that carries the API key for browser navigation."""
-COOKIE_MAX_AGE = 12 * 3600
 CSP = ("default-src 'none'; style-src 'unsafe-inline'; img-src data:; form-action 'self'; "
        "frame-ancestors 'none'; base-uri 'none'")
 SECURITY_HEADERS = {
@@ -80,9 +81,17 @@ def _unauthorized(request: Request, exc: Unauthorized) -> HTMLResponse:
 
 
 def _principal(request: Request, ctx: Context) -> Principal:
-    """The API key from the ``X-API-Key`` header, else from the login cookie."""
-    key = request.headers.get("x-api-key") or request.cookies.get(COOKIE)
-    return authenticate(ctx, key)
+    """The caller of the ``X-API-Key`` header, else of the session cookie."""
+    known = request.scope.get("state", {}).get(PRINCIPAL)
+    if known is not None:
+        return known          # already resolved (and rate-limited) by the gate
+    key = request.headers.get("x-api-key")
+    if key:
+        return authenticate(ctx, key)
+    token = request.cookies.get(COOKIE)
+    if not token:
+        raise Unauthorized("sign in with your API key", field="cookie")
+    return resolve_session(ctx, token)
 
 
 # --------------------------------------------------------------------------- login
@@ -94,29 +103,31 @@ def login_page(request: Request, next: str = "/models") -> HTMLResponse:  # noqa
 @router.post("/login", response_class=HTMLResponse)
 def login(request: Request, key: str = Form(""), next: str = Form("/models"),  # noqa: A002
           ctx: Context = Depends(get_ctx)) -> Response:
-    """Check the key and keep it in an HttpOnly, SameSite=Strict cookie; 303 to ``next``.
+    """Check the key, open a session and keep its token in an HttpOnly, SameSite=Strict cookie; 303 to ``next``.
 
     Examples
     --------
     ``curl -i -d key=fx_... -d next=/models/md_... http://127.0.0.1:8000/login``
-    answers 303 with ``Set-Cookie: fictus_key=...; HttpOnly; SameSite=strict``.
+    answers 303 with ``Set-Cookie: fictus_session=fs_...; HttpOnly; SameSite=strict``.
     """
     origin = request.headers.get("origin")
     if origin and origin != "null" and urlsplit(origin).netloc != request.headers.get("host", ""):
         # A cross-site form must not sign the browser in with someone else's key.
         return _error_page(request, 403, "Forbidden", "cross-site sign-in refused", signed_in=False)
     try:
-        authenticate(ctx, key.strip())
+        token, _ = create_session(ctx, key)
     except Unauthorized as exc:
         return _login_page(request, next, str(exc), status=401)
     resp = RedirectResponse(_safe_next(next), status_code=303, headers=SECURITY_HEADERS)
-    resp.set_cookie(COOKIE, key.strip(), max_age=COOKIE_MAX_AGE, path="/", httponly=True, samesite="strict",
-                    secure=request.url.scheme == "https")
+    resp.set_cookie(COOKIE, token, max_age=int(ctx.settings.session_seconds), path="/", httponly=True,
+                    samesite="strict", secure=request.url.scheme == "https")
     return resp
 
 
 @router.post("/logout")
-def logout() -> Response:
+def logout(request: Request, ctx: Context = Depends(get_ctx)) -> Response:
+    """End the session everywhere (the token stops working in every API process) and clear the cookie."""
+    end_session(ctx, request.cookies.get(COOKIE))
     resp = RedirectResponse("/login", status_code=303, headers=SECURITY_HEADERS)
     resp.delete_cookie(COOKIE, path="/", httponly=True, samesite="strict")
     return resp
@@ -146,7 +157,7 @@ def model_page(model_id: str, request: Request, ctx: Context = Depends(get_ctx))
 
     Examples
     --------
-    ``GET /models/md_...?k_theta=16.45&run=1`` with the ``fictus_key`` cookie
+    ``GET /models/md_...?k_theta=16.45&run=1`` with the ``fictus_session`` cookie
     set by ``POST /login`` (or an ``X-API-Key`` header).
     """
     try:
