@@ -40,6 +40,9 @@ class Settings(BaseSettings):
     )
     poll_seconds: float = Field(0.5, gt=0)
     blas_threads: int = Field(1, ge=1, description="BLAS threads per worker process.")
+    sweep_part_points: int = Field(
+        2048, ge=1, description="Points per part of a sweep or Monte-Carlo job (larger jobs fan out into parts)."
+    )
     sweep_threads: int = Field(
         0, ge=0, description="Threads sharing the variations of one flutter sweep (0: the CPU count, at most 4)."
     )

@@ -16,6 +16,7 @@ from sqlalchemy.exc import DBAPIError, OperationalError
 from app.db.models import Blob, Model
 from app.errors import FictusError
 from app.services import jobs as jobq
+from app.services import sweep_jobs
 from app.services.context import Context
 from app.services.models import build_model, validate_model
 from app.settings import Settings, get_settings
@@ -123,13 +124,8 @@ def run_job(ctx: Context, lease: jobq.Lease, heartbeat: Heartbeat | None = None)
                 model.error = None
 
             ok = jobq.complete(ctx, lease, {"result_sha256": sha}, apply)
-        elif lease.kind == "sweep":
-            from app.schemas.stability import SweepQuery
-            from app.services.stability import sweep
-
-            result = sweep(ctx, lease.tenant_id, lease.model_id, SweepQuery.model_validate(lease.params),
-                           synchronous=False, progress=progress)
-            ok = jobq.complete(ctx, lease, result, lambda s: None)
+        elif lease.kind in sweep_jobs.KINDS:
+            ok = sweep_jobs.run(ctx, lease, progress)
         elif lease.kind == "validate":
             result = validate_model(ctx, lease.model_id, lease.params, progress)
             ok = jobq.complete(ctx, lease, result, lambda s: None)

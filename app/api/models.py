@@ -32,6 +32,8 @@ def job_out(job: Job | None) -> JobOut | None:
         max_attempts=job.max_attempts,
         progress_stage=job.progress_stage,
         progress_percent=job.progress_percent,
+        parts=job.n_parts or 0,
+        parts_done=job.parts_done or 0,
         error=job.error,
         model_id=job.model_id,
         result=job.result,

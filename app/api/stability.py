@@ -8,11 +8,13 @@ from typing import Annotated, Any
 import numpy as np
 import orjson
 from fastapi import APIRouter, Depends, Header, Query, Response
+from fastapi.responses import JSONResponse
 
 from app.api.deps import get_ctx, get_principal
 from app.api.models import enqueue_once
 from app.errors import InvalidInput
 from app.schemas.models import JobOut
+from app.schemas.monte_carlo import MonteCarloQuery
 from app.schemas.stability import (
     FlutterQuery,
     FrequencyResponseQuery,
@@ -114,7 +116,34 @@ def sweep_job(
                         f"POST /v1/models/{model_id}/sweep-jobs")
 
 
-@router.get("/jobs/{job_id}/download", summary="A sweep job's result as JSON, CSV, SVG or PNG")
+@router.post("/models/{model_id}/monte-carlo", status_code=202, response_model=JobOut,
+             summary="Probabilistic flutter: q_F and f_F distributions over random structural variations (a job)")
+def monte_carlo_job(
+    model_id: str,
+    body: MonteCarloQuery,
+    idempotency_key: Annotated[str | None, Header(description="Retries with the same key return the same job.")] = None,
+    principal: Principal = Depends(get_principal),
+    ctx: Context = Depends(get_ctx),
+) -> JobOut:
+    """Queue a Monte-Carlo flutter job; its samples spread over workers in parts like a sweep job's.
+
+    The result holds quantiles and a histogram of the flutter, divergence and
+    instability (the lower of the two) dynamic pressures, the flutter
+    frequency, and with ``q_limit`` the probability of an instability below
+    it with a confidence interval.  ``GET /v1/jobs/{job_id}/download?format=csv``
+    gives every sample.
+    """
+    from app.services.sweep_jobs import monte_carlo_values
+
+    entry = load_reduced(ctx, principal.tenant_id, model_id)
+    svc._need_aero(entry)
+    check = body.model_copy(update={"n_samples": 16})
+    monte_carlo_values(entry, check)      # names, correlation and covariance checked before queueing
+    return enqueue_once(ctx, principal.tenant_id, "monte_carlo", model_id, body.model_dump(mode="json"),
+                        idempotency_key, f"POST /v1/models/{model_id}/monte-carlo")
+
+
+@router.get("/jobs/{job_id}/download", summary="A sweep job's result as JSON, CSV, SVG or PNG; a Monte-Carlo job's samples as CSV")
 def download(
     job_id: str,
     format: Annotated[str, Query(pattern="^(json|csv|svg|png)$")] = "json",
@@ -127,11 +156,19 @@ def download(
         job = jobq.get_job(s, principal.tenant_id, job_id)
         if job is None:
             raise NotFound(f"job {job_id} not found", field="job_id")
-        if job.kind != "sweep":
-            raise InvalidInput("only sweep jobs have downloadable results", field="job_id")
+        if job.kind not in ("sweep", "monte_carlo"):
+            raise InvalidInput("only sweep and Monte-Carlo jobs have downloadable results", field="job_id")
         if job.status != "succeeded":
             raise Conflict(f"job {job_id} is {job.status}", field="job_id")
-        result = job.result
+        result, kind, sha = job.result, job.kind, job.result_sha256
+    if kind == "monte_carlo":
+        from app.services.sweep_jobs import monte_carlo_csv
+
+        if format == "json":
+            return JSONResponse(result)
+        if format != "csv":
+            raise InvalidInput("a Monte-Carlo job's samples download as csv (or its summary as json)", field="format")
+        return Response(_heavy(ctx, lambda: monte_carlo_csv(result, ctx.blobs.get_arrays(sha))), media_type=MEDIA["csv"])
     return _render_sweep(result, format)
 
 

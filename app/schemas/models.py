@@ -286,6 +286,8 @@ class JobOut(BaseModel):
     max_attempts: int
     progress_stage: str | None
     progress_percent: float
+    parts: int = Field(0, description="Parts a sweep or Monte-Carlo job was split into (0: it runs in one piece).")
+    parts_done: int = Field(0, description="Parts finished so far (progress_percent counts them).")
     error: str | None
     model_id: str | None
     result: dict[str, Any] | None = None

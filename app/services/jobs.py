@@ -32,7 +32,8 @@ from app.services.context import Context
 TERMINAL = ("succeeded", "failed", "cancelled")
 
 #: Priorities by job kind (lower runs first).
-PRIORITY = {"build": 10, "validate": 20, "sweep_merge": 30, "sweep": 40, "sweep_part": 50}
+PRIORITY = {"build": 10, "validate": 20, "sweep_merge": 30, "monte_carlo_merge": 30, "sweep": 40, "monte_carlo": 40,
+            "sweep_part": 50, "monte_carlo_part": 50}
 
 
 class Cancelled(Exception):

@@ -284,14 +284,45 @@ def sweep(ctx: Context, tenant_id: str, model_id: str, body: SweepQuery, *, sync
             )
     out: dict[str, Any] = {"model_id": model_id, "parameters": names, "shape": list(shape), "values": vals.tolist(),
                            "all_parameters": entry.names}
-    if body.frequencies:
+    out.update(sweep_points_json(sweep_points(ctx, entry, vals, frequencies=body.frequencies, n_modes=body.n_modes,
+                                              flutter=body.flutter, progress=progress)))
+    return out
+
+
+def sweep_points(ctx: Context, entry: CachedModel, vals: np.ndarray, *, frequencies: bool = True,
+                 n_modes: int | None = None, flutter: FlutterQuery | None = None,
+                 progress=None) -> dict[str, np.ndarray]:  # noqa: ANN001
+    """The per-point answers of a sweep on the rows ``vals`` of its grid, as arrays.
+
+    Each row's answer depends on that row alone, so a sweep split into parts
+    (:mod:`app.services.sweep_jobs`) and concatenated equals the sweep in one piece.
+    Keys: ``frequency_hz``, ``flagged`` (rows x modes) when frequencies are asked;
+    ``q_F``, ``f_F_hz``, ``mode``, ``q_D`` when flutter is.
+    """
+    out: dict[str, np.ndarray] = {}
+    if frequencies:
         sol = entry.solve(vals)
-        m = sol.omega_a.shape[1] if body.n_modes is None else min(body.n_modes, sol.omega_a.shape[1])
-        out["frequency_hz"] = (np.asarray(sol.omega_a)[:, :m] / (2 * np.pi)).tolist()
-        out["flagged"] = np.asarray(sol.flagged)[:, :m].tolist()
-    if body.flutter is not None:
+        m = sol.omega_a.shape[1] if n_modes is None else min(n_modes, sol.omega_a.shape[1])
+        out["frequency_hz"] = np.asarray(sol.omega_a)[:, :m] / (2 * np.pi)
+        out["flagged"] = np.asarray(sol.flagged)[:, :m]
+    if flutter is not None:
         _need_aero(entry)
-        out.update(_sweep_flutter(entry, body.flutter, vals, progress, workers=ctx.settings.sweep_threads or None))
+        out.update(_sweep_flutter(entry, flutter, vals, progress, workers=ctx.settings.sweep_threads or None))
+    return out
+
+
+def sweep_points_json(points: dict[str, np.ndarray]) -> dict[str, Any]:
+    """The JSON fields of a sweep result from :func:`sweep_points` arrays (non-finite values as null)."""
+    nan = lambda a: [None if not np.isfinite(x) else float(x) for x in a]  # noqa: E731
+    out: dict[str, Any] = {}
+    if "frequency_hz" in points:
+        out["frequency_hz"] = points["frequency_hz"].tolist()
+        out["flagged"] = points["flagged"].tolist()
+    if "q_F" in points:
+        out["flutter_dynamic_pressure"] = nan(points["q_F"])
+        out["flutter_frequency_hz"] = nan(points["f_F_hz"])
+        out["flutter_mode"] = [int(x) if x >= 0 else None for x in points["mode"]]
+        out["divergence_dynamic_pressure"] = nan(points["q_D"])
     return out
 
 
@@ -337,13 +368,8 @@ def _sweep_flutter(entry: CachedModel, fq: FlutterQuery, vals: np.ndarray, progr
                 q_D[i] = d.q
             if progress is not None and i % 10 == 0:
                 progress("sweep", 5.0 + 90.0 * i / n)
-    nan = lambda a: [None if not np.isfinite(x) else float(x) for x in a]  # noqa: E731
-    return {
-        "flutter_dynamic_pressure": nan(q_F),
-        "flutter_frequency_hz": nan(w_F / (2 * np.pi)),
-        "flutter_mode": [int(x) if x >= 0 else None for x in mode],
-        "divergence_dynamic_pressure": nan(q_D),
-    }
+    return {"q_F": np.asarray(q_F, dtype=float), "f_F_hz": np.asarray(w_F, dtype=float) / (2 * np.pi),
+            "mode": np.asarray(mode, dtype=np.int64), "q_D": np.asarray(q_D, dtype=float)}
 
 
 def sweep_csv(result: dict[str, Any]) -> bytes:
