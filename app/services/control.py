@@ -18,6 +18,7 @@ import scipy.sparse as sp
 
 from app.errors import InvalidInput
 from app.schemas.models import ControlSpec, LawSpec
+from app.services.dofs import resolve_dof, resolve_dofs
 
 
 @dataclass
@@ -71,7 +72,7 @@ def build_law(spec: LawSpec, n_c: int, n_y: int, field: str = "control.law", *, 
     return law
 
 
-def resolve_control(spec: ControlSpec, n: int, labels, n_control: int, resolve_dof) -> ResolvedControl:  # noqa: ANN001
+def resolve_control(spec: ControlSpec, n: int, labels: np.ndarray | None, n_control: int) -> ResolvedControl:
     """Validate and build the control system; errors name the field."""
     from app.numerics import control as ctl
 
@@ -88,7 +89,7 @@ def resolve_control(spec: ControlSpec, n: int, labels, n_control: int, resolve_d
     dofs: list[int] = []
     sensors = []
     for i, s in enumerate(spec.sensors):
-        idx = [resolve_dof(r, n, labels, f"control.sensors[{i}].sites[{j}]") for j, r in enumerate(s.sites)]
+        idx = resolve_dofs(s.sites, n, labels, f"control.sensors[{i}].sites")
         rows = []
         for d in idx:
             if d not in dofs:

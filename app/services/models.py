@@ -7,7 +7,7 @@ import json
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -16,10 +16,18 @@ from sqlalchemy import select
 from app.blobs import arrays_to_sparse
 from app.db.models import Job, Matrix, Model, Structure, new_id
 from app.errors import InvalidInput, NotFound
-from app.schemas.models import DofRef, ModelCreate
+from app.schemas.models import ModelCreate
 from app.services import jobs as jobq
 from app.services.context import Context
+from app.services.dofs import resolve_dofs
+from app.services.queries import load_reduced, values_matrix
 from app.services.structures import get_structure, load_structure_arrays
+
+if TYPE_CHECKING:
+    from sqlalchemy.orm import Session
+
+    from app.numerics.fm import ReducedModel
+    from app.services.control import ResolvedControl
 
 Progress = Callable[[str, float], None]
 
@@ -27,20 +35,6 @@ Progress = Callable[[str, float], None]
 def definition_hash(defn: ModelCreate) -> str:
     payload = json.dumps(defn.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(payload.encode()).hexdigest()
-
-
-def resolve_dof(ref: DofRef, n: int, labels: np.ndarray | None, field: str) -> int:
-    """Map a DOF reference to a 0-based index, refusing anything out of range."""
-    if ref.dof is not None:
-        if ref.dof >= n:
-            raise InvalidInput(f"DOF {ref.dof} out of range: the structure has {n} DOFs (0..{n - 1})", field=field)
-        return int(ref.dof)
-    if labels is None:
-        raise InvalidInput("grid/component references need DOF labels uploaded with the structure", field=field)
-    hit = np.nonzero((labels[:, 0] == ref.grid) & (labels[:, 1] == ref.component))[0]
-    if hit.size == 0:
-        raise InvalidInput(f"no DOF labelled grid {ref.grid} component {ref.component}", field=field)
-    return int(hit[0])
 
 
 @dataclass
@@ -87,7 +81,7 @@ def resolve_definition(
     vals: list[float] = []
     fdofs: list[int] = []
     for i, fm in enumerate(defn.fictitious_masses):
-        idx = [resolve_dof(r, n, labels, f"fictitious_masses[{i}].sites[{j}]") for j, r in enumerate(fm.sites)]
+        idx = resolve_dofs(fm.sites, n, labels, f"fictitious_masses[{i}].sites")
         if len(set(idx)) != len(idx):
             raise InvalidInput("sites repeat a DOF", field=f"fictitious_masses[{i}].sites")
         if fm.value is not None:
@@ -118,7 +112,7 @@ def resolve_definition(
         f = f"variations[{i}]"
         if not np.isfinite(v.nominal):
             raise InvalidInput("nominal must be finite", field=f"{f}.nominal")
-        idx = [resolve_dof(r, n, labels, f"{f}.sites[{j}]") for j, r in enumerate(v.sites)]
+        idx = resolve_dofs(v.sites, n, labels, f"{f}.sites")
         if v.kind == "spring":
             if len(idx) == 2 and idx[0] == idx[1]:
                 raise InvalidInput("a spring needs two different DOFs", field=f"{f}.sites")
@@ -230,17 +224,17 @@ def create_model(
         from app.services.control import resolve_control
 
         row = get_aero(ctx, tenant_id, defn.aero.dataset_id, field="aero.dataset_id")
-        resolve_control(defn.control, n, labels, row.n_control, resolve_dof)
+        resolve_control(defn.control, n, labels, row.n_control)
     digest = definition_hash(defn)
 
-    def find(s):  # noqa: ANN001, ANN202
+    def find(s: Session) -> Model | None:
         if idempotency_key:
             rid = idempotency.existing(s, tenant_id, idempotency_key, "POST /v1/models", digest)
             if rid is not None:
                 return s.get(Model, rid)
         return s.scalar(select(Model).where(Model.tenant_id == tenant_id, Model.definition_sha256 == digest))
 
-    def build_job(s, model):  # noqa: ANN001, ANN202
+    def build_job(s: Session, model: Model) -> Job | None:
         return s.scalar(select(Job).where(Job.model_id == model.id, Job.kind == "build").order_by(Job.created_at.desc()))
 
     try:
@@ -286,7 +280,9 @@ def get_model(ctx: Context, tenant_id: str, model_id: str) -> tuple[Model, Job |
         return row, job
 
 
-def _load_for_build(ctx: Context, model_id: str):  # noqa: ANN202
+def _load_for_build(
+    ctx: Context, model_id: str
+) -> tuple[ModelCreate, sp.csr_matrix, sp.csr_matrix, np.ndarray | None, ResolvedDefinition]:
     with ctx.db.session() as s:
         model = s.get(Model, model_id)
         if model is None:
@@ -301,7 +297,9 @@ def _load_for_build(ctx: Context, model_id: str):  # noqa: ANN202
     return defn, K, M, labels, resolved
 
 
-def _build_modal(ctx: Context, model_id: str, progress: Progress):  # noqa: ANN202
+def _build_modal(
+    ctx: Context, model_id: str, progress: Progress
+) -> tuple[ModelCreate, ResolvedDefinition, ReducedModel, int, dict[str, np.ndarray], np.ndarray | None]:
     """Basic system from an external modal basis (no FE matrices, no residual estimates)."""
     from app.db.models import ModalBasis
     from app.numerics.fm_modal import build_modal_basis_model
@@ -391,7 +389,9 @@ def build_model(ctx: Context, model_id: str, progress: Progress) -> tuple[dict[s
     return arrays, summary
 
 
-def _build_aero(ctx: Context, defn: ModelCreate, reduced, rd: ResolvedDefinition):  # noqa: ANN001, ANN202
+def _build_aero(
+    ctx: Context, defn: ModelCreate, reduced: ReducedModel, rd: ResolvedDefinition
+) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """Eq. 12 projection of the physical table onto the basic modes and the Eq. 13 fit."""
     from app.numerics.aeroelastic import fit_basic_aero, project_gaf
     from app.services.aero import get_aero, load_aero_arrays
@@ -434,14 +434,18 @@ def _build_aero(ctx: Context, defn: ModelCreate, reduced, rd: ResolvedDefinition
     return summary, basic_aero.to_arrays()
 
 
-def _build_control(ctx: Context, defn: ModelCreate, reduced, rd, n_dof, labels, M, basis_arrays, aero_arrays):  # noqa: ANN001, ANN202
+def _build_control(
+    ctx: Context, defn: ModelCreate, reduced: ReducedModel, rd: ResolvedDefinition, n_dof: int,
+    labels: np.ndarray | None, M: sp.spmatrix | None, basis_arrays: dict[str, np.ndarray] | None,
+    aero_arrays: dict[str, np.ndarray],
+) -> dict[str, np.ndarray]:
     """Control mass coupling of the basic modes (Eqs. 7, 11) and its per-family increments."""
     from app.numerics import control as ctl
     from app.services.aero import get_aero
     from app.services.control import control_mass_coupling, resolve_control
 
     row = get_aero(ctx, defn_tenant(ctx, defn), defn.aero.dataset_id, field="aero.dataset_id")
-    rc = resolve_control(defn.control, n_dof, labels, row.n_control, resolve_dof)
+    rc = resolve_control(defn.control, n_dof, labels, row.n_control)
     M_cf = None
     if basis_arrays is not None and "M_cf" in basis_arrays:
         M_cf = np.asarray(basis_arrays["M_cf"])[: defn.n_modes]
@@ -461,7 +465,7 @@ def _build_control(ctx: Context, defn: ModelCreate, reduced, rd, n_dof, labels, 
     return {"ctrl_M_cb": M_cb, "ctrl_dMc": dMc}
 
 
-def _C_s(reduced, rc):  # noqa: ANN001, ANN202
+def _C_s(reduced: ReducedModel, rc: ResolvedControl) -> np.ndarray:
     from app.services.control import sensor_matrix_for
 
     return sensor_matrix_for(reduced, rc)
@@ -480,8 +484,6 @@ def validate_model(ctx: Context, model_id: str, params: dict[str, Any], progress
     """Direct full-order eigen solution of an actual case vs the FM answer, per mode."""
     from app.numerics.fm import direct_modes
     from app.numerics.variations import assemble_variation
-    from app.services.queries import load_reduced, values_matrix
-
     progress("loading", 5.0)
     defn, K, M, _labels, rd = _load_for_build(ctx, model_id)
     with ctx.db.session() as s:

@@ -9,14 +9,20 @@ from __future__ import annotations
 
 import threading
 from dataclasses import dataclass, field
-from typing import Any
+from collections.abc import Iterable
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from app.db.models import Model
 from app.errors import Conflict, InvalidInput, NotFound, PayloadTooLarge
-from app.schemas.models import DofRef
+from app.schemas.models import ControlSpec, DofRef
 from app.services.context import Context
+from app.services.control import resolve_control, sensor_matrix_for
+from app.services.dofs import resolve_dofs
+
+if TYPE_CHECKING:
+    from app.numerics.fm import VariationSolution
 
 
 @dataclass
@@ -57,7 +63,9 @@ class CachedModel:
         return self.M_cb + np.tensordot(values - self.basic, self.dMc, axes=(1, 0))
     lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
-    def solve(self, values: np.ndarray, dofs: list[int] | None = None, threshold: float | None = None):  # noqa: ANN201
+    def solve(
+        self, values: np.ndarray, dofs: list[int] | None = None, threshold: float | None = None
+    ) -> VariationSolution:
         from app.numerics.fm import solve_variations
 
         return solve_variations(self.reduced, values, dofs=dofs, threshold=threshold or self.threshold)
@@ -122,12 +130,7 @@ def load_reduced(ctx: Context, tenant_id: str, model_id: str, *, expect_version:
             aero=aero,
         )
         if defn.get("control") and aero is not None:
-            from app.schemas.models import ControlSpec
-            from app.services.control import resolve_control, sensor_matrix_for
-            from app.services.models import resolve_dof
-
-            rc = resolve_control(ControlSpec.model_validate(defn["control"]), entry.n_dof, labels, aero.n_control,
-                                 resolve_dof)
+            rc = resolve_control(ControlSpec.model_validate(defn["control"]), entry.n_dof, labels, aero.n_control)
             entry.control = rc
             entry.definition_control = defn["control"]
             entry.C_s = sensor_matrix_for(reduced, rc)
@@ -150,7 +153,7 @@ def values_matrix(
     names = entry.names
     index = {n: i for i, n in enumerate(names)}
 
-    def check_names(keys, field: str) -> None:  # noqa: ANN001
+    def check_names(keys: Iterable[str], field: str) -> None:
         unknown = [k for k in keys if k not in index]
         if unknown:
             raise InvalidInput(f"unknown variation name(s) {unknown}; this model has {names}", field=field)
@@ -193,9 +196,7 @@ def values_matrix(
 def resolve_query_dofs(entry: CachedModel, refs: list[DofRef] | None) -> list[int] | None:
     if not refs:
         return None
-    from app.services.models import resolve_dof
-
-    return [resolve_dof(r, entry.n_dof, entry.labels, f"mode_shape_dofs[{i}]") for i, r in enumerate(refs)]
+    return resolve_dofs(refs, entry.n_dof, entry.labels, "mode_shape_dofs")
 
 
 def frequencies(
