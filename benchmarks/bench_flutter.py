@@ -17,6 +17,7 @@ run, since the machine may be shared.
 
 from __future__ import annotations
 
+import argparse
 import os
 import sys
 import time
@@ -186,5 +187,9 @@ def main(reps: int = 30, n_var: int = 1000) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--reps", type=int, default=30, help="repetitions of the timed single-case kernels")
+    ap.add_argument("--variations", type=int, default=1000, help="variations in the synthetic sweep")
+    args = ap.parse_args()
+    main(args.reps, args.variations)
     wing_case()

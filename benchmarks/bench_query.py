@@ -45,7 +45,7 @@ def _latencies(client: httpx.Client, url: str, bodies: list[dict]) -> list[float
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--dof", type=int, default=100_000)
     ap.add_argument("--requests", type=int, default=2000)
     ap.add_argument("--n-modes", type=int, default=20)

@@ -20,6 +20,7 @@ therefore pins BLAS to one thread unless the caller set it.
 
 from __future__ import annotations
 
+import argparse
 import os
 import sys
 import time
@@ -107,4 +108,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args()
     main()

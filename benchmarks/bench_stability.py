@@ -24,7 +24,7 @@ FLIGHT = {"condition": "matched", "density": 1.225, "V_range": [1.0, 110.0]}
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--requests", type=int, default=200)
     ap.add_argument("--sweep", type=int, default=1000)
     args = ap.parse_args()

@@ -160,7 +160,7 @@ def _wrk_clients(base: str, key: str, model_id: str, duration: float, clients: i
 def run(clients: int = 50, duration: float = 60.0, think_ms: float = 500.0, flutter_share: float = 0.01,
         server_workers: int = 2, builds: int = 6, seed: int = 1, client: str = "auto") -> dict[str, Any]:
     """Run the load test; returns per-kind latencies (s), errors and build progress."""
-    from app.cli import load_example
+    from app.cli.admin import load_example
     from app.db.models import Job
     from app.services.tenants import create_key, create_tenant
     from worker.loop import run_once

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import subprocess
 import sys
 from pathlib import Path
@@ -11,6 +12,7 @@ SCRIPTS = ["bench_build.py", "bench_query.py", "bench_rfa.py", "bench_flutter.py
            "bench_dlm.py"]
 
 if __name__ == "__main__":
+    argparse.ArgumentParser(description=__doc__.splitlines()[0].strip("`: ") + "; each script takes --help too.").parse_args()
     failed = []
     for name in SCRIPTS:
         path = HERE / name

@@ -40,7 +40,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from app.client import FictusClient, FictusError, Model, matched  # noqa: E402
-from app.fictus_cli import table  # noqa: E402
+from app.cli.output import table  # noqa: E402
 
 PARAM = "k_theta"
 EXAMPLE_PREFIX = "example: wing + tip store"

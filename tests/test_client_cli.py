@@ -297,7 +297,7 @@ def _cli(server, *args: str, key: str | None = None) -> subprocess.CompletedProc
     base, k, _ = server
     env = {n: v for n, v in os.environ.items() if not n.startswith("FICTUS_")}
     env.update(FICTUS_URL=base, FICTUS_API_KEY=key or k)
-    return subprocess.run([sys.executable, "-m", "app.fictus_cli", *args], cwd=ROOT, env=env, capture_output=True,
+    return subprocess.run([sys.executable, "-m", "app.cli.fictus", *args], cwd=ROOT, env=env, capture_output=True,
                           text=True, timeout=60)
 
 
@@ -369,3 +369,48 @@ def test_cli_exit_codes_and_messages(server):  # noqa: ANN001
     assert _cli(server, "freq", model, "--set", "k_theta").returncode == 2  # not NAME=VALUE
     assert _cli(server, "flutter", model).returncode == 2  # no flight conditions
     assert _cli(server, "no-such-command").returncode == 2
+
+
+def test_cli_example_export_is_the_bundled_example(server, fx, tmp_path):  # noqa: ANN001
+    """The README's upload walk-through: the exported files are the example the server loaded."""
+    _, _, model = server
+    out = _cli(server, "--json", "example", "export", str(tmp_path / "ex"))
+    assert out.returncode == 0, out.stderr
+    info = json.loads(out.stdout)
+    assert sorted(Path(p).name for p in info["files"].values()) == ["K.npz", "M.npz", "gaf.npz", "labels.json"]
+    assert info["spring"]["nominal"] == 470.0
+    example = fx.get_model(model)
+    st = _cli(server, "--json", "structure", "upload", info["files"]["mass"], info["files"]["stiffness"],
+              "--labels", info["files"]["labels"], "--units", json.dumps(info["units"]))
+    assert st.returncode == 0, st.stderr
+    assert json.loads(st.stdout)["id"] == example.structure_id  # identical content: the example's structure
+    a = info["aero"]
+    ae = _cli(server, "--json", "aero", "upload", info["files"]["aero"], "--mach", str(a["mach"]),
+              "--semichord", str(a["semichord"]), "--convention", a["convention"], "--basis", a["basis"],
+              "--units", json.dumps(a["units"]))
+    assert ae.returncode == 0, ae.stderr
+    assert json.loads(ae.stdout)["id"] == example.definition["aero"]["dataset_id"]
+    # The README's definition on grid/component sites is the example's model (same fictitious mass and spring).
+    readme = {"structure_id": example.structure_id, "n_modes": 14,
+              "fictitious_masses": [{"sites": [{"grid": 124, "component": 5}], "value": 0.0316}],
+              "variations": [{"name": "k_theta", "kind": "spring", "nominal": 470.0,
+                              "sites": [{"grid": 124, "component": 5}, {"grid": 900, "component": 5}]}],
+              "basic": {"k_theta": 470.0}, "damping": 0.01}
+    m = fx.wait_for_model(fx.create_model(readme).id, timeout=90, poll=0.2)
+    np.testing.assert_allclose(fx.frequencies(m.id, {"k_theta": DECOUPLED}).frequency_hz,
+                               fx.frequencies(model, {"k_theta": DECOUPLED}).frequency_hz, rtol=1e-6)
+
+
+def test_cli_tables_carry_units_and_format_json_prints_json_only(server):  # noqa: ANN001
+    _, _, model = server
+    flight = ("--set", f"k_theta={DECOUPLED}", "--density", "1.225", "--v-range", "1", "110")
+    out = _cli(server, "flutter", model, *flight)
+    assert out.returncode == 0, out.stderr
+    head = next(line for line in out.stdout.splitlines() if line.startswith("flutter:"))
+    assert " Pa, V = " in head and " m/s, f = " in head and " Hz" in head
+    assert "q (Pa)" in out.stdout and "V (m/s)" in out.stdout
+    out = _cli(server, "root-locus", model, *flight, "--format", "json")
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout)["model_id"] == model  # the JSON alone, no table
+    table = _cli(server, "root-locus", model, *flight)
+    assert "at q (Pa)" in table.stdout and not table.stdout.lstrip().startswith("{")

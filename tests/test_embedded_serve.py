@@ -48,7 +48,11 @@ def test_admin_cli_creates_tenant_and_key(tmp_path):  # noqa: ANN001
     key = re.search(r"API key \(shown once\): (\S+)", out.stdout).group(1)
     assert key.startswith("fx_")
     dup = run("create-tenant", "team-a")
-    assert dup.returncode != 0
+    assert dup.returncode == 1 and dup.stderr.strip() == "fictus-admin: error: tenant 'team-a' already exists"
+    for refused, says in ((run("revoke-key", "key_unknown"), "key key_unknown not found"),
+                          (run("create-key", "no-such-team"), "no tenant 'no-such-team'")):
+        assert refused.returncode == 1 and refused.stdout == ""
+        assert len(refused.stderr.strip().splitlines()) == 1 and says in refused.stderr, refused.stderr
     more = run("create-key", "team-a")
     assert more.returncode == 0 and "fx_" in more.stdout
     import sqlite3

@@ -1,4 +1,9 @@
-"""``fictus-admin``: migrations, tenants and keys, and the embedded server."""
+"""``python -m app`` (``fictus-admin``): migrations, tenants and keys, and the embedded server.
+
+A refused command (a tenant that already exists, an unknown key or tenant, a
+database that cannot be reached or is not migrated) prints one line naming
+the problem on stderr and exits 1; usage errors exit 2.
+"""
 
 from __future__ import annotations
 
@@ -8,13 +13,21 @@ import signal
 import subprocess
 import sys
 import time
+from typing import TYPE_CHECKING
 
+from pydantic import ValidationError
+from sqlalchemy.exc import SQLAlchemyError
+
+from app.errors import FictusError, NotFound
 from app.settings import Settings, get_settings
+
+if TYPE_CHECKING:
+    from app.services.context import Context
 
 LOCAL_TENANT = "local"
 
 
-def _ctx(settings: Settings):  # noqa: ANN202
+def _ctx(settings: Settings) -> Context:
     from app.services.context import Context
 
     return Context.create(settings)
@@ -49,8 +62,7 @@ def cmd_create_key(settings: Settings, args: argparse.Namespace) -> int:
     with ctx.db.session() as s:
         t = s.get(Tenant, args.tenant) or s.scalar(select(Tenant).where(Tenant.name == args.tenant))
         if t is None:
-            print(f"no tenant {args.tenant!r}", file=sys.stderr)
-            return 2
+            raise NotFound(f"no tenant {args.tenant!r} (give its id or name)", field="tenant")
         tid = t.id
     kid, key = create_key(ctx, tid, label=args.label)
     print(f"key id {kid}\nAPI key (shown once): {key}")
@@ -65,7 +77,7 @@ def cmd_revoke_key(settings: Settings, args: argparse.Namespace) -> int:
     return 0
 
 
-def load_example(ctx, tenant_id: str) -> str:  # noqa: ANN001
+def load_example(ctx: Context, tenant_id: str) -> str:
     """Upload the bundled wing+store structure and queue its FM model (idempotent)."""
     import numpy as np
 
@@ -92,7 +104,7 @@ def load_example(ctx, tenant_id: str) -> str:  # noqa: ANN001
     return model.id
 
 
-def local_key(ctx) -> tuple[str, str]:  # noqa: ANN001
+def local_key(ctx: Context) -> tuple[str, str]:
     """A fresh key for the local tenant; earlier local keys are revoked (plaintext is never stored)."""
     from sqlalchemy import select
 
@@ -163,7 +175,6 @@ def main(argv: list[str] | None = None) -> int:
     s.add_argument("--workers", type=int, default=1, help="Worker processes started beside the API.")
     s.add_argument("--no-example", action="store_true", help="Do not load the bundled example model.")
     args = p.parse_args(argv)
-    settings = get_settings()
     handlers = {
         "migrate": cmd_migrate,
         "create-tenant": cmd_create_tenant,
@@ -171,7 +182,20 @@ def main(argv: list[str] | None = None) -> int:
         "revoke-key": cmd_revoke_key,
         "serve": cmd_serve,
     }
-    return handlers[args.cmd](settings, args)
+    try:
+        return handlers[args.cmd](get_settings(), args)
+    except FictusError as exc:
+        return _fail(exc.detail)
+    except (ValidationError, OSError) as exc:
+        return _fail(str(exc).splitlines()[0])
+    except SQLAlchemyError as exc:
+        hint = "; run `python -m app migrate` first" if "no such table" in str(exc) or "does not exist" in str(exc) else ""
+        return _fail(f"database: {str(getattr(exc, 'orig', exc)).splitlines()[0]}{hint}")
+
+
+def _fail(message: str) -> int:
+    print(f"fictus-admin: error: {message}", file=sys.stderr)
+    return 1
 
 
 if __name__ == "__main__":
