@@ -17,19 +17,10 @@ Usage::
 
 from __future__ import annotations
 
-import argparse
-import pathlib
-import sys
 import time
 
 import numpy as np
-
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
-
-import matplotlib  # noqa: E402
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+from _spring_study import HZ, plot_flutter_vs_k_theta, spring_ratios, study_arguments
 from threadpoolctl import threadpool_limits  # noqa: E402
 
 from app.examples.wing import DECOUPLED_FRACTION, make_wing_store  # noqa: E402
@@ -47,18 +38,11 @@ def _qw(res):
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", required=True, help="output directory for the PNG plot")
-    ap.add_argument("--n", type=int, default=12, help="number of spring values in the sweep")
-    ap.add_argument("--gain", type=float, default=PITCH_RATE_GAIN,
-                    help="tip pitch-rate gain, rad of flap per rad/s")
-    args = ap.parse_args(argv)
-    out = pathlib.Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-
+    args, out = study_arguments(__doc__, argv, gain={"type": float, "default": PITCH_RATE_GAIN,
+                                                     "help": "tip pitch-rate gain, rad of flap per rad/s"})
     wing = make_wing_store()
     fc = flight_condition()
-    ratios = np.unique(np.concatenate([np.geomspace(0.03, 21.0, args.n), [DECOUPLED_FRACTION, 1.0]]))
+    ratios = spring_ratios(args.n)
     t0 = time.perf_counter()
     rows = []
     # Single-threaded BLAS: the ~100-state eigenproblems only lose to thread overhead.
@@ -78,7 +62,6 @@ def main(argv=None) -> int:
     def err(row, loop, i):
         return 100.0 * (row["fm", loop][i] / row["direct", loop][i] - 1.0)
 
-    hz = 1.0 / (2.0 * np.pi)
     print(f"Table 4 analogue (sea level, tip pitch-rate gain g = {args.gain:g} s)")
     print(f"{'pitch spring':<12} {'loop':<7} | {'direct (16 modes)':^19} | {'fictitious mass (14 modes)':^41}")
     print(f"{'':<12} {'':<7} | {'q_F Pa':>9} {'f_F Hz':>9} | {'q_F Pa':>9} {'f_F Hz':>9} "
@@ -87,8 +70,8 @@ def main(argv=None) -> int:
         row = next(x for x in rows if np.isclose(x["ratio"], r))
         for loop in ("open", "closed"):
             (qd, wd), (qf, wf) = row["direct", loop], row["fm", loop]
-            print(f"{label if loop == 'open' else '':<12} {loop:<7} | {qd:9.1f} {wd * hz:9.3f} | "
-                  f"{qf:9.1f} {wf * hz:9.3f} {err(row, loop, 0):+10.3f} {err(row, loop, 1):+10.3f}")
+            print(f"{label if loop == 'open' else '':<12} {loop:<7} | {qd:9.1f} {wd * HZ:9.3f} | "
+                  f"{qf:9.1f} {wf * HZ:9.3f} {err(row, loop, 0):+10.3f} {err(row, loop, 1):+10.3f}")
 
     print(f"\nSweep over k_theta ({len(ratios)} values, {elapsed:.1f} s)")
     print(f"{'k_theta':>8} {'change':>8} | {'open: q_F dir':>13} {'f_F':>7} {'dq %':>7} {'dw %':>7} | "
@@ -100,37 +83,21 @@ def main(argv=None) -> int:
             qd, wd = row["direct", loop]
             eq, ew = err(row, loop, 0), err(row, loop, 1)
             worst[loop] = [max(worst[loop][0], abs(eq)), max(worst[loop][1], abs(ew))]
-            line += f" | {qd:{w}.1f} {wd * hz:7.2f} {eq:+7.3f} {ew:+7.3f}"
+            line += f" | {qd:{w}.1f} {wd * HZ:7.2f} {eq:+7.3f} {ew:+7.3f}"
         effect = 100.0 * (row["direct", "closed"][0] / row["direct", "open"][0] - 1.0)
         print(line + f" | {effect:+13.1f}")
     for loop in ("open", "closed"):
         print(f"largest FM error, {loop} loop: q_F {worst[loop][0]:.3f} %, omega_F {worst[loop][1]:.3f} %")
 
-    kt = np.array([r["k_theta"] for r in rows])
-    fig, ax = plt.subplots(2, 1, figsize=(7.5, 7.5), sharex=True)
-    styles = {"open": ("k", "o"), "closed": ("tab:red", "s")}
-    for loop, (col, mk) in styles.items():
-        ax[0].semilogx(kt, [r["direct", loop][0] / 1e3 for r in rows], "-", color=col, lw=2,
-                       label=f"direct, {loop} loop")
-        ax[0].semilogx(kt, [r["fm", loop][0] / 1e3 for r in rows], mk, color=col, mfc="none",
-                       label=f"FM (n_f = 14), {loop} loop")
-        ax[1].semilogx(kt, [r["direct", loop][1] * hz for r in rows], "-", color=col, lw=2,
-                       label=f"direct, {loop} loop")
-        ax[1].semilogx(kt, [r["fm", loop][1] * hz for r in rows], mk, color=col, mfc="none",
-                       label=f"FM (n_f = 14), {loop} loop")
-    for a in ax:
-        a.axvline(wing.k_theta, color="0.6", ls=":")
-        a.axvline(wing.k_theta_decoupled, color="0.6", ls="--")
-        a.grid(True, which="both", alpha=0.3)
-        a.legend(fontsize=8)
-    ax[0].set_ylabel("flutter q_F, kPa")
-    ax[1].set_ylabel("flutter frequency, Hz")
-    ax[1].set_xlabel("pitch spring k_theta, N m/rad (dotted: coupled, dashed: decoupled)")
-    fig.suptitle(f"Wing + tip store, open and closed loop (tip pitch rate, g = {args.gain:g} s)")
-    fig.tight_layout()
-    path = out / "closed_loop_vs_k_theta.png"
-    fig.savefig(path, dpi=110)
-    print(f"wrote {path}")
+    curves = []
+    for loop, color, mk in (("open", "k", "o"), ("closed", "tab:red", "s")):
+        curves.append((f"direct, {loop} loop", [r["direct", loop][0] for r in rows], [r["direct", loop][1] for r in rows],
+                       {"color": color, "lw": 2}))
+        curves.append((f"FM (n_f = 14), {loop} loop", [r["fm", loop][0] for r in rows], [r["fm", loop][1] for r in rows],
+                       {"color": color, "marker": mk, "ls": "none", "mfc": "none"}))
+    plot_flutter_vs_k_theta(wing, np.array([r["k_theta"] for r in rows]), curves,
+                            f"Wing + tip store, open and closed loop (tip pitch rate, g = {args.gain:g} s)",
+                            out / "closed_loop_vs_k_theta.png", figsize=(7.5, 7.5))
     return 0
 
 

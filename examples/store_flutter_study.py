@@ -14,18 +14,8 @@ Usage::
 
 from __future__ import annotations
 
-import argparse
-import pathlib
-import sys
-
 import numpy as np
-
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
-
-import matplotlib  # noqa: E402
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+from _spring_study import HZ, plot_flutter_vs_k_theta, spring_ratios, study_arguments
 
 from app.examples.wing import make_wing_store  # noqa: E402
 from app.examples.wing_aero import (  # noqa: E402
@@ -37,16 +27,10 @@ from app.numerics.stability import flutter_search  # noqa: E402
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", required=True, help="output directory for the PNG plot")
-    ap.add_argument("--n", type=int, default=12, help="number of spring values")
-    args = ap.parse_args(argv)
-    out = pathlib.Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-
+    args, out = study_arguments(__doc__, argv)
     wing = make_wing_store()
     fc = flight_condition()
-    ratios = np.unique(np.concatenate([np.geomspace(0.03, 21.0, args.n), [0.035, 1.0]]))
+    ratios = spring_ratios(args.n)
     models = {"Roger, 5 lags": fm_aeroelastic_model(wing, method="roger"),
               "MS, 8 lags": fm_aeroelastic_model(wing, method="minimum_state")}
     rows = []
@@ -66,7 +50,7 @@ def main(argv=None) -> int:
           + " | ".join(f"{'q_F Pa':>9} {'dq %':>8} {'dw %':>8}" for _ in models))
     for row in rows:
         line = (f"{row['k_theta']:9.2f} {100 * (row['ratio'] - 1):+8.1f} {row['q_d']:11.1f} "
-                f"{row['w_d'] / (2 * np.pi):10.3f}")
+                f"{row['w_d'] * HZ:10.3f}")
         for name in models:
             q, w = row[name]
             line += f" | {q:9.1f} {100 * (q / row['q_d'] - 1):+8.3f} {100 * (w / row['w_d'] - 1):+8.3f}"
@@ -84,26 +68,12 @@ def main(argv=None) -> int:
     pick = lambda r: r[np.argmin(np.abs(r - target))]  # noqa: E731
     print(f"\ndecoupled store-pitch root at q = 1000 Pa: GB_ba {pick(r_ba):.3f}, GB_b {pick(r_b):.3f} (1/s)")
 
-    kt = np.array([r["k_theta"] for r in rows])
-    fig, ax = plt.subplots(2, 1, figsize=(7, 7), sharex=True)
-    ax[0].semilogx(kt, [r["q_d"] / 1e3 for r in rows], "k-", lw=2, label="direct (exact)")
-    ax[1].semilogx(kt, [r["w_d"] / (2 * np.pi) for r in rows], "k-", lw=2, label="direct (exact)")
-    for name, mk in zip(models, ("o", "s")):
-        ax[0].semilogx(kt, [r[name][0] / 1e3 for r in rows], mk, mfc="none", label=f"FM, {name}")
-        ax[1].semilogx(kt, [r[name][1] / (2 * np.pi) for r in rows], mk, mfc="none", label=f"FM, {name}")
-    for a in ax:
-        a.axvline(wing.k_theta, color="0.6", ls=":")
-        a.axvline(wing.k_theta_decoupled, color="0.6", ls="--")
-        a.grid(True, which="both", alpha=0.3)
-        a.legend(fontsize=8)
-    ax[0].set_ylabel("flutter q_F, kPa")
-    ax[1].set_ylabel("flutter frequency, Hz")
-    ax[1].set_xlabel("pitch spring k_theta, N m/rad (dotted: coupled, dashed: decoupled)")
-    fig.suptitle("Wing + tip store: FM model (n_f = 14) vs direct flutter, sea level")
-    fig.tight_layout()
-    path = out / "flutter_vs_k_theta.png"
-    fig.savefig(path, dpi=110)
-    print(f"wrote {path}")
+    curves = [("direct (exact)", [r["q_d"] for r in rows], [r["w_d"] for r in rows], {"color": "k", "lw": 2})]
+    curves += [(f"FM, {name}", [r[name][0] for r in rows], [r[name][1] for r in rows],
+                {"marker": mk, "ls": "none", "mfc": "none"}) for name, mk in zip(models, ("o", "s"))]
+    plot_flutter_vs_k_theta(wing, np.array([r["k_theta"] for r in rows]), curves,
+                            "Wing + tip store: FM model (n_f = 14) vs direct flutter, sea level",
+                            out / "flutter_vs_k_theta.png")
     return 0
 
 

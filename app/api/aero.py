@@ -9,7 +9,7 @@ from fastapi import APIRouter, Depends, File, Form, Response, UploadFile
 
 from app.api.deps import get_ctx, get_principal
 from app.api.pagination import Limit, Offset, page
-from app.api.uploads import spooled
+from app.api.uploads import spooled, stored
 from app.db.models import AeroDataset
 from app.errors import InvalidInput
 from app.services import aero as svc
@@ -69,9 +69,7 @@ def upload_aero(
         ctx, principal.tenant_id, k=k_arr, Q=Q, mach=mach, semichord=semichord, convention=convention, basis=basis,
         n_control=n_control, n_gust=n_gust, dofs=dof_list, units=unit_map, name=name,
     )
-    if not created:
-        response.status_code = 200
-    return svc.aero_out(row, created)
+    return stored(response, created, svc.aero_out(row, created))
 
 
 @router.get("/aero", summary="List aero datasets")
@@ -106,9 +104,7 @@ def upload_modal_basis(
     with spooled(ctx, file, "file") as path:
         arrays = modal.read_modal_file(ctx, path, fmt=format, stiffness_name=stiffness_name, mass_name=mass_name)
     row, created = modal.store_modal_basis(ctx, principal.tenant_id, arrays, units=unit_map, name=name)
-    if not created:
-        response.status_code = 200
-    return modal.modal_out(row, created)
+    return stored(response, created, modal.modal_out(row, created))
 
 
 @router.get("/modal-bases/{basis_id}", summary="Show a modal basis", tags=["aero"])

@@ -8,7 +8,7 @@ from fastapi import APIRouter, Depends, File, Form, Response, UploadFile
 
 from app.api.deps import get_ctx, get_principal
 from app.api.pagination import Limit, Offset, page
-from app.api.uploads import spooled
+from app.api.uploads import spooled, stored
 from app.db.models import Matrix, Structure
 from app.errors import InvalidInput, NotFound
 from app.services import structures as svc
@@ -45,9 +45,7 @@ def upload_structure(
             raise InvalidInput("labels file too large", field="labels")
         label_arr = svc.parse_labels(raw, K.shape[0])
     res = svc.store_structure(ctx, principal.tenant_id, K, M, labels=label_arr, units=unit_map, name=name)
-    if not res.created:
-        response.status_code = 200
-    return svc.structure_out(res.row, res.created)
+    return stored(response, res.created, svc.structure_out(res.row, res.created))
 
 
 @router.get("/structures", summary="List structures")
@@ -75,9 +73,7 @@ def upload_matrix(
     with spooled(ctx, file, "file") as path:
         A = svc.read_upload_matrix(ctx, path, "file", format, matrix_name)
     row, created = svc.store_matrix(ctx, principal.tenant_id, A, name=name)
-    if not created:
-        response.status_code = 200
-    return svc.matrix_out(row, created)
+    return stored(response, created, svc.matrix_out(row, created))
 
 
 @router.get("/matrices", summary="List matrices")

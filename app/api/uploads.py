@@ -1,4 +1,4 @@
-"""Spool uploaded files to the blob store's temporary directory."""
+"""Uploads: spooling files to the blob store's temporary directory, and the stored-or-deduplicated answer."""
 
 from __future__ import annotations
 
@@ -8,8 +8,9 @@ import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
-from fastapi import UploadFile
+from fastapi import Response, UploadFile
 
 from app.errors import InvalidInput
 from app.services.context import Context
@@ -36,3 +37,10 @@ def spooled(ctx: Context, upload: UploadFile | None, field: str, *, required: bo
             os.unlink(name)
         except FileNotFoundError:
             pass
+
+
+def stored(response: Response, created: bool, body: dict[str, Any]) -> dict[str, Any]:
+    """The answer to an upload: 201 for new content, 200 when identical content was already stored."""
+    if not created:
+        response.status_code = 200
+    return body

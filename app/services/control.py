@@ -11,7 +11,8 @@ actual case add ``phi_b^T Delta M_ba phi_c``.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -19,6 +20,11 @@ import scipy.sparse as sp
 from app.errors import InvalidInput
 from app.schemas.models import ControlSpec, LawSpec
 from app.services.dofs import resolve_dof, resolve_dofs
+
+if TYPE_CHECKING:
+    from app.numerics.control.blocks import ControlLaw
+    from app.numerics.fm import ReducedModel
+    from app.numerics.variations import VariationFamily
 
 
 @dataclass
@@ -50,7 +56,7 @@ def scheduled_gain(spec: LawSpec, names: list[str], values: np.ndarray, field: s
 
 
 def build_law(spec: LawSpec, n_c: int, n_y: int, field: str = "control.law", *, names: list[str] | None = None,
-              values: np.ndarray | None = None):  # noqa: ANN201
+              values: np.ndarray | None = None) -> ControlLaw:
     """The control law; a schedule is evaluated at ``values`` (or at its first point when none are given)."""
     from app.numerics import control as ctl
     from app.numerics.control.blocks import _check_law
@@ -111,8 +117,10 @@ def resolve_control(spec: ControlSpec, n: int, labels: np.ndarray | None, n_cont
     return ResolvedControl(acts, dofs, sensors, law, phi_c)
 
 
-def control_mass_coupling(reduced, rc: ResolvedControl, families, basic_values, *, M=None, M_cf=None,  # noqa: ANN001
-                          chi_b=None) -> tuple[np.ndarray, np.ndarray]:
+def control_mass_coupling(
+    reduced: ReducedModel, rc: ResolvedControl, families: Sequence[VariationFamily], basic_values: np.ndarray, *,
+    M: sp.spmatrix | None = None, M_cf: np.ndarray | None = None, chi_b: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """``M_cb`` (n_f × n_c, Eq. 11) and the per-family ``phi_b^T dM_p phi_c`` (P × n_f × n_c)."""
     from app.numerics.variations import assemble_variation
 
@@ -138,7 +146,7 @@ def control_mass_coupling(reduced, rc: ResolvedControl, families, basic_values, 
     return M_cb, dMc
 
 
-def sensor_matrix_for(reduced, rc: ResolvedControl) -> np.ndarray:  # noqa: ANN001
+def sensor_matrix_for(reduced: ReducedModel, rc: ResolvedControl) -> np.ndarray:
     from app.numerics.control import sensor_matrix
 
     return sensor_matrix(np.asarray(reduced.phi_b)[rc.sensor_dofs], rc.sensors)

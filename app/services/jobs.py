@@ -25,6 +25,7 @@ from typing import Any
 
 from sqlalchemy import and_, or_, select, update
 from sqlalchemy.orm import Session
+from sqlalchemy.sql.elements import ColumnElement
 
 from app.db.models import Job, Model, new_id, utcnow
 from app.services.context import Context
@@ -97,7 +98,7 @@ def _give_up(s: Session, job: Job, reason: str, now: datetime) -> None:
             model.error = reason
 
 
-def _runnable(now: datetime):  # noqa: ANN202
+def _runnable(now: datetime) -> ColumnElement[bool]:
     return or_(Job.status == "queued",
                and_(Job.status == "running", Job.lease_token.is_not(None), Job.lease_expires_at < now))
 

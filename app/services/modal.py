@@ -19,7 +19,8 @@ MODAL_NPZ_KEYS = ("omega_f", "GM_f", "GK_f", "phi_f", "Mf", "M_cf", "labels")
 """Members of a modal-basis ``.npz`` that are read; any other member is skipped unread."""
 
 
-def _dense(A) -> np.ndarray:  # noqa: ANN001
+def _dense(A: Any) -> np.ndarray:
+    """A dense array of a sparse matrix or an array-like (matrix-file readers return either)."""
     import scipy.sparse as sp
 
     return A.toarray() if sp.issparse(A) else np.asarray(A)

@@ -10,7 +10,8 @@ model raises :class:`~app.errors.FictusError` as in the JSON API.
 from __future__ import annotations
 
 import math
-from typing import Any
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from pydantic import ValidationError
@@ -19,6 +20,13 @@ from app.errors import FictusError
 from app.services.cache import LRUCache
 from app.services.context import Context
 from app.services.tenants import Principal
+
+if TYPE_CHECKING:
+    from app.db.models import Job, Model
+    from app.services.queries import CachedModel
+
+QueryParams = Mapping[str, str]
+"""The page's query parameters (the submitted form), e.g. starlette's ``request.query_params``."""
 
 REFRESH_SECONDS = 2
 """Meta-refresh period of a page whose model is still queued or building."""
@@ -50,7 +58,7 @@ def model_list(ctx: Context, tenant_id: str) -> list[dict[str, Any]]:
 
 
 # --------------------------------------------------------------------------- the model page
-def model_page(ctx: Context, principal: Principal, model_id: str, qp) -> dict[str, Any]:  # noqa: ANN001
+def model_page(ctx: Context, principal: Principal, model_id: str, qp: QueryParams) -> dict[str, Any]:
     """Everything the model page shows; ``qp`` are the query parameters (the submitted form).
 
     Query parameters named like the model's variation parameters give an
@@ -94,7 +102,7 @@ def model_page(ctx: Context, principal: Principal, model_id: str, qp) -> dict[st
     return page
 
 
-def _status(model, job) -> dict[str, Any]:  # noqa: ANN001
+def _status(model: Model, job: Job | None) -> dict[str, Any]:
     """Status, build version and the build job's progress."""
     out: dict[str, Any] = {"status": model.status, "build_version": model.build_version,
                            "pending": model.status in PENDING, "job": None, "failure": None}
@@ -185,8 +193,8 @@ def _axis_label(name: str, defn: dict[str, Any]) -> str:
     return f"{name}, {var['units']}" if var.get("units") else name
 
 
-def _plots_data(ctx: Context, principal: Principal, model_id: str, entry, defn: dict[str, Any],  # noqa: ANN001
-                flight: dict[str, Any], qp) -> dict[str, Any] | None:  # noqa: ANN001
+def _plots_data(ctx: Context, principal: Principal, model_id: str, entry: CachedModel, defn: dict[str, Any],
+                flight: dict[str, Any], qp: QueryParams) -> dict[str, Any] | None:
     """SVG of the frequencies vs the first parameter (Eq. 23), the basic root locus and flutter boundary (Eq. 14)."""
     from app import plots
     from app.schemas.stability import FlutterQuery, RootLocusQuery, SweepQuery
@@ -255,7 +263,7 @@ def _flight_text(f: dict[str, Any]) -> str:
     return f"matched, density {f['density']:g}, {rng}"
 
 
-def _form(entry, qp, flight: dict[str, Any], method: str) -> dict[str, Any]:  # noqa: ANN001
+def _form(entry: CachedModel, qp: QueryParams, flight: dict[str, Any], method: str) -> dict[str, Any]:
     """Values of the query form: the submitted ones, else the basic case and the default flight range."""
     variations = [{"name": n, "value": qp.get(n) or repr(float(entry.basic[i])), "basic": entry.basic[i]}
                   for i, n in enumerate(entry.names)]
@@ -270,7 +278,7 @@ def _form(entry, qp, flight: dict[str, Any], method: str) -> dict[str, Any]:  # 
     return {"variations": variations, "flight": fl, "method": method, "plot_range": plot_range}
 
 
-def _results(ctx: Context, principal: Principal, model_id: str, entry, qp, flight: dict[str, Any],  # noqa: ANN001
+def _results(ctx: Context, principal: Principal, model_id: str, entry: CachedModel, qp: QueryParams, flight: dict[str, Any],
              flight_given: bool, flight_err: str | None, method: str) -> dict[str, Any]:
     """Frequencies of the submitted case (Eqs. 16, 17, 23) and, with a flight range, its crossings (Eq. 14)."""
     from app.schemas.stability import FlutterQuery
@@ -323,7 +331,7 @@ def _nice(x: float) -> float:
     return float(f"{x:.3g}")
 
 
-def _default_flight(entry) -> dict[str, Any]:  # noqa: ANN001
+def _default_flight(entry: CachedModel) -> dict[str, Any]:
     """A flight range that brackets the low-mode flutter of the basic system, in the model's own units.
 
     The design point of a physically weighted fit (q_d, V_d) is the natural
@@ -353,7 +361,7 @@ def _default_flight(entry) -> dict[str, Any]:  # noqa: ANN001
     return {"condition": "nonmatched", "velocity": _nice(V), "q_range": [0.0, _nice(q_max)]}
 
 
-def _flight_from_query(qp, entry) -> tuple[dict[str, Any], bool, str | None]:  # noqa: ANN001
+def _flight_from_query(qp: QueryParams, entry: CachedModel) -> tuple[dict[str, Any], bool, str | None]:
     """(flight dict, given by the user?, error message)."""
     from app.schemas.stability import Flight
 
@@ -387,7 +395,7 @@ def _flight_from_query(qp, entry) -> tuple[dict[str, Any], bool, str | None]:  #
         return default, True, f"flight: {first.get('msg', 'invalid')}".replace("Value error, ", "")
 
 
-def _plot_range(entry, defn: dict[str, Any], qp) -> tuple[np.ndarray | None, bool, str | None]:  # noqa: ANN001
+def _plot_range(entry: CachedModel, defn: dict[str, Any], qp: QueryParams) -> tuple[np.ndarray | None, bool, str | None]:
     """Grid of the first parameter (log-spaced when positive) and whether the axis is logarithmic."""
     name = entry.names[0]
     var = next((v for v in defn.get("variations") or [] if v.get("name") == name), {})

@@ -8,7 +8,8 @@ Every query reuses the basic system's single rational approximation
 from __future__ import annotations
 
 import io
-from typing import Any
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -24,6 +25,14 @@ from app.schemas.stability import (
 )
 from app.services.context import Context
 from app.services.queries import CachedModel, load_reduced, values_matrix
+
+if TYPE_CHECKING:
+    from app.numerics.control.blocks import ControlLaw
+    from app.numerics.stability import Crossing, FlutterResult
+    from app.numerics.statespace import AeroelasticSystem
+    from app.schemas.models import LawSpec, SensorSpec
+
+Progress = Callable[[str, float], None]
 
 MAX_SYNC_FLUTTER_POINTS = 400
 
@@ -48,14 +57,14 @@ def _flight_kwargs(f: Flight) -> dict[str, Any]:
     return kw
 
 
-def _matrices(entry: CachedModel, vals: np.ndarray, damping: str):  # noqa: ANN202
+def _matrices(entry: CachedModel, vals: np.ndarray, damping: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     from app.numerics.aeroelastic import structural_matrices
 
     sol = entry.solve(vals)
     return structural_matrices(sol, np.asarray(entry.reduced.GB_b), damping)
 
 
-def crossing_out(c, branch_hz: bool = True) -> dict[str, Any]:  # noqa: ANN001
+def crossing_out(c: Crossing, branch_hz: bool = True) -> dict[str, Any]:
     part = np.asarray(c.participation, dtype=float)
     top = np.argsort(part)[::-1][: min(4, part.size)]
     return {
@@ -82,7 +91,7 @@ def crossing_out(c, branch_hz: bool = True) -> dict[str, Any]:  # noqa: ANN001
     }
 
 
-def _system(entry: CachedModel, vals: np.ndarray, damping: str):  # noqa: ANN202
+def _system(entry: CachedModel, vals: np.ndarray, damping: str) -> AeroelasticSystem:
     """Eq. 14 of one actual case: GM_ba, GB_ba (or GB_b), GK_ba with the basic system's RFA."""
     from app.numerics.statespace import AeroelasticSystem
 
@@ -96,7 +105,7 @@ def _need_control(entry: CachedModel) -> None:
         raise Conflict("this model has no control system; define it with a 'control' section", field="loop")
 
 
-def _law(entry: CachedModel, spec, values: np.ndarray | None = None):  # noqa: ANN001, ANN202
+def _law(entry: CachedModel, spec: LawSpec | None, values: np.ndarray | None = None) -> ControlLaw:
     """The query's law, or the model's; a gain schedule is evaluated at the case's values."""
     from app.schemas.models import LawSpec
     from app.services.control import build_law
@@ -111,7 +120,7 @@ def _law(entry: CachedModel, spec, values: np.ndarray | None = None):  # noqa: A
                      values=values if values is not None else entry.basic)
 
 
-def _sweep_laws(entry: CachedModel, spec, vals: np.ndarray):  # noqa: ANN001, ANN202
+def _sweep_laws(entry: CachedModel, spec: LawSpec | None, vals: np.ndarray) -> ControlLaw | list[ControlLaw]:
     """One law for the whole sweep, or one per point when the law is scheduled on variation values."""
     from app.schemas.models import LawSpec
 
@@ -122,7 +131,7 @@ def _sweep_laws(entry: CachedModel, spec, vals: np.ndarray):  # noqa: ANN001, AN
     return [_law(entry, spec, v) for v in vals]
 
 
-def _solve_flutter(entry: CachedModel, body: FlutterQuery, vals: np.ndarray):  # noqa: ANN202
+def _solve_flutter(entry: CachedModel, body: FlutterQuery, vals: np.ndarray) -> FlutterResult:
     from app.numerics.control import closed_loop_flutter
     from app.numerics.stability import flutter_search, pk_flutter
 
@@ -268,7 +277,7 @@ def sweep_grid(entry: CachedModel, body: SweepQuery) -> tuple[list[str], np.ndar
 
 
 def sweep(ctx: Context, tenant_id: str, model_id: str, body: SweepQuery, *, synchronous: bool = True,
-          progress=None) -> dict[str, Any]:  # noqa: ANN001
+          progress: Progress | None = None) -> dict[str, Any]:
     """Frequencies and flutter over a one- or two-parameter grid, vectorized over points."""
     entry = load_reduced(ctx, tenant_id, model_id)
     names, vals, shape = sweep_grid(entry, body)
@@ -295,7 +304,7 @@ def sweep(ctx: Context, tenant_id: str, model_id: str, body: SweepQuery, *, sync
     return out
 
 
-def _sweep_flutter(entry: CachedModel, fq: FlutterQuery, vals: np.ndarray, progress=None,  # noqa: ANN001
+def _sweep_flutter(entry: CachedModel, fq: FlutterQuery, vals: np.ndarray, progress: Progress | None = None,
                    workers: int | None = None) -> dict[str, Any]:
     from app.numerics import stability as fl
 
@@ -513,11 +522,11 @@ def time_response(ctx: Context, tenant_id: str, model_id: str, body: TimeRespons
             "outputs": names_y, "y": np.ascontiguousarray(y), "deflections": np.ascontiguousarray(delta)}
 
 
-def _sensor_specs(entry: CachedModel):  # noqa: ANN202
+def _sensor_specs(entry: CachedModel) -> list[SensorSpec]:
     from app.schemas.models import ControlSpec
 
     return ControlSpec.model_validate(entry.definition_control).sensors
 
 
-def _f(x) -> float | None:  # noqa: ANN001
+def _f(x: float | None) -> float | None:
     return None if x is None or not np.isfinite(x) else float(x)

@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 from sqlalchemy import select
+from sqlalchemy.orm import Session
 
 from app.blobs import arrays_to_sparse, sparse_to_arrays
 from app.db.models import Blob, Matrix, Structure, new_id
@@ -21,7 +22,7 @@ from app.services.context import Context
 SYMMETRY_RTOL = 1e-8
 
 
-def read_upload_matrix(ctx: Context, path: Path, field: str, fmt: str | None, name: str | None):  # noqa: ANN201
+def read_upload_matrix(ctx: Context, path: Path, field: str, fmt: str | None, name: str | None) -> sp.csr_matrix:
     """Read a matrix file of any supported format into CSR (errors name the field)."""
     from app.formats.detect import read_matrix
 
@@ -44,7 +45,8 @@ def read_upload_matrix(ctx: Context, path: Path, field: str, fmt: str | None, na
     return sp.csr_matrix(A)
 
 
-def check_matrix(A, field: str, *, square: bool = True, symmetric: bool = True, real: bool = True) -> sp.csr_matrix:  # noqa: ANN001
+def check_matrix(A: sp.spmatrix | np.ndarray, field: str, *, square: bool = True, symmetric: bool = True,
+                 real: bool = True) -> sp.csr_matrix:
     """Validate a sparse matrix; raises InvalidInput naming ``field``."""
     A = sp.csr_matrix(A)
     if square and A.shape[0] != A.shape[1]:
@@ -110,7 +112,7 @@ def parse_units(raw: str | None) -> dict[str, str]:
     return units
 
 
-def _register_blob(s, sha: str, size: int) -> None:  # noqa: ANN001
+def _register_blob(s: Session, sha: str, size: int) -> None:
     if s.get(Blob, sha) is None:
         s.add(Blob(sha256=sha, size_bytes=size, media_type="application/x-npz"))
         s.flush()
