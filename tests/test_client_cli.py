@@ -19,12 +19,13 @@ import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
+import httpx
 import numpy as np
 import pytest
 import scipy.linalg as sl
 import scipy.sparse as sp
 
-from app.client import FictusClient, FictusConnectionError, FictusError, matched
+from app.client import FictusClient, FictusConnectionError, FictusError, InvalidRequest, UnexpectedResponse, matched
 from tests.helpers import embedded_server
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -288,6 +289,165 @@ def test_settings_come_from_the_config_file(server, tmp_path, monkeypatch):  # n
     monkeypatch.setenv("FICTUS_CONFIG", str(tmp_path / "missing.toml"))
     with pytest.raises(ValueError, match="config"):
         FictusClient()
+
+
+def _section_files() -> tuple[bytes, bytes, dict]:
+    """The typical section with a flap of tests/api/test_closed_loop.py: modal basis, GAF table, control system."""
+    from app.numerics.theodorsen import typical_section_flap_gaf, typical_section_model
+    from tests.validation import test_closed_loop_section as ref
+
+    M, K = typical_section_model(ref.A_EA, 0.1, 20.0, 0.24, 0.4)
+    M_cb = M[0, 0] * np.array([[0.005], [0.001 + (ref.C_HINGE - ref.A_EA) * 0.005]])
+    basis, gaf = io.BytesIO(), io.BytesIO()
+    np.savez(basis, omega_f=np.sqrt(sl.eigh(K, M, eigvals_only=True)), GM_f=M, GK_f=K, phi_f=np.eye(2),
+             Mf=np.zeros((2, 2)), labels=np.array([[1, 3], [1, 5]]), M_cf=M_cb)
+    k = np.linspace(0.0, 2.0, 41)
+    np.savez(gaf, Q=typical_section_flap_gaf(k, ref.A_EA, ref.C_HINGE)[:, :2, :], k=k)
+    den = np.polymul([1.0, ref.P_ACT], [1.0, 2 * ref.ZETA_ACT * ref.WA_ACT, ref.WA_ACT**2]).tolist()
+    control = {"surfaces": [None], "actuators": [{"num": [ref.P_ACT * ref.WA_ACT**2], "den": den}],
+               "sensors": [{"name": "alpha_dot", "sites": [{"grid": 1, "component": 5}], "kind": "velocity"}],
+               "law": {"gain": [[1.0]]}}
+    return basis.getvalue(), gaf.getvalue(), control
+
+
+def test_client_round_trips_the_modal_basis_control_and_response_endpoints(fx):  # noqa: ANN001
+    basis, gaf, control = _section_files()
+    mb = fx.upload_modal_basis(basis, name="typical section")
+    assert fx.get_modal_basis(mb.id)["n_modes"] == 2 and fx.get_modal_basis(mb.id)["has_labels"]
+    ae = fx.upload_aero(gaf, mach=0.0, semichord=1.0, convention="eq14", basis="modal", n_control=1)
+    assert fx.get_aero(ae.id)["n_control"] == 1
+    m = fx.create_model({"modal_basis_id": mb.id, "n_modes": 2, "damping": 0.0, "control": control,
+                         "aero": {"dataset_id": ae.id, "rfa": {"lag_roots": [-0.05, -0.15, -0.4, -1.0, -2.0]}}})
+    m = fx.wait_for_model(m.id, timeout=90, poll=0.2)
+    assert m.ready and m.job is not None and m.job.done and m.job.raw["id"] == m.job.id
+
+    # Closed-loop flutter: the crossing is an eigenvalue of the closed-loop matrix exported at (q_F, V_F).
+    flight = {"condition": "matched", "density": 1.0, "V_range": [0.5, 4.0]}
+    c = fx.flutter(m.id, None, flight, loop="closed").flutter
+    assert c is not None and c.dynamic_pressure == pytest.approx(0.5 * c.velocity**2, rel=1e-6)
+    A = fx.state_space(m.id, None, c.dynamic_pressure, c.velocity, loop="closed").A
+    assert np.min(np.abs(np.linalg.eigvals(A) - 1j * c.omega_rad_s)) < 1e-3 * c.omega_rad_s
+    open_c = fx.flutter(m.id, None, flight).flutter
+    assert open_c is None or open_c.dynamic_pressure != pytest.approx(c.dynamic_pressure, rel=1e-3)  # the loop acts
+
+    # Frequency response: scaling the law by its gain margin puts a closed-loop root on the axis at the crossover.
+    fr = fx.frequency_response(m.id, None, 2.0, 2.0, omega_range=(0.05, 20.0), n_points=300, law={"gain": [[-1.0]]})
+    assert fr.magnitude_db.shape == (300, 1, 1) and fr.outputs == ["alpha_dot"]
+    np.testing.assert_allclose(fr.magnitude_db, 20 * np.log10(np.abs(fr.response)), rtol=1e-9, atol=1e-9)
+    g = -(10 ** (fr.margins["gain_margin_db"] / 20))
+    A = fx.state_space(m.id, None, 2.0, 2.0, loop="closed", law={"gain": [[g]]}).A
+    w = fr.margins["phase_crossover_rad_s"]
+    assert np.min(np.abs(np.linalg.eigvals(A) - 1j * w)) < 1e-3 * w
+    assert fx.frequency_response(m.id, None, 1.5, 3.0**0.5, format="svg").lstrip().startswith(b"<")
+
+    # Time response: the actuator has unit DC gain, so the open-loop deflection settles on the command.
+    tr = fx.time_response(m.id, None, 1.0, 2.0**0.5, input={"type": "step", "amplitude": 0.01}, t_end=20.0,
+                          n_steps=2000, loop="open")
+    assert tr.t.shape == (2000,) and tr.y.shape == (2000, 1) and tr.outputs == ["alpha_dot"]
+    assert tr.deflections[-1, 0] == pytest.approx(0.01, rel=1e-3)
+    assert fx.time_response(m.id, None, 1.0, 1.4, format="png")[:4] == b"\x89PNG"
+    with pytest.raises(FictusError) as e:  # the service names the field: this table has no gust column
+        fx.time_response(m.id, None, 1.0, 1.4, input={"type": "gust", "duration": 1.0})
+    assert e.value.status == 422 and e.value.field == "input.type"
+
+    # The fitted RFA as JSON and as .npz hold the same matrices.
+    r = fx.rfa(m.id)
+    npz = np.load(io.BytesIO(fx.rfa(m.id, "npz")))
+    np.testing.assert_allclose(npz["A0"], r["A0"], rtol=1e-12)
+    assert r["R"].size == 5
+
+
+def test_client_round_trips_validation_listings_and_service_endpoints(fx, chain_model):  # noqa: ANN001
+    st, m, _ = chain_model
+    assert fx.get_structure(st.id)["n_dof"] == N_CHAIN + 1
+    assert fx.health()["status"] == "ok"
+    assert fx.ready()["checks"] == {"database": "ok", "blobs": "ok"}
+    assert "fictus_request_duration_seconds" in fx.metrics()
+    job = fx.validate(m.id, {"k_s": 5.0}, n_modes=3, timeout=60, poll=0.2)
+    assert job.status == "succeeded" and job.kind == "validate"
+    direct = [r["direct_frequency_hz"] for r in job.result["modes"]]
+    np.testing.assert_allclose(direct, _direct_hz(5.0, 3), rtol=1e-6)  # the service's direct solve vs scipy here
+    assert job.id in [j.id for j in fx.list_jobs()]
+    buf = io.BytesIO()
+    sp.save_npz(buf, sp.identity(N_CHAIN + 1, format="csr"))
+    mx = fx.upload_matrix(buf.getvalue(), name="identity")
+    assert mx.id in [x["id"] for x in fx.list_matrices(page_size=2)]
+
+
+def test_a_body_the_service_would_refuse_is_refused_before_sending() -> None:
+    sent: list[httpx.Request] = []
+    with FictusClient("http://fictus.invalid", "k", transport=httpx.MockTransport(sent.append)) as fx:
+        with pytest.raises(InvalidRequest) as e:
+            fx.flutter("md_x", {}, {"condition": "matched", "V_range": [1, 110]})
+        assert e.value.status == 422 and e.value.field == "flight.density"
+        with pytest.raises(ValueError, match="n_modes"):  # also a ValueError
+            fx.frequencies("md_x", {"k": 1.0}, n_modes=0)
+    assert sent == []
+
+
+def _flaky(fail: list[Exception], answer: dict, seen: list[httpx.Request]) -> httpx.MockTransport:
+    def handle(request: httpx.Request) -> httpx.Response:
+        seen.append(request)
+        if fail:
+            raise fail.pop(0)
+        return httpx.Response(200, json=answer)
+
+    return httpx.MockTransport(handle)
+
+
+def test_connection_errors_are_retried_with_jittered_exponential_backoff() -> None:
+    seen: list[httpx.Request] = []
+    errors = [httpx.ConnectError("refused"), httpx.RemoteProtocolError("dropped"), httpx.ConnectError("refused")]
+    with FictusClient("http://fictus.invalid", "k", connect_retries=3, backoff=0.5, backoff_max=1.5,
+                      transport=_flaky(errors, {"status": "ok"}, seen)) as fx:
+        waits: list[float] = []
+        fx._t.sleep = waits.append
+        assert fx.health() == {"status": "ok"}
+    assert len(seen) == 4 and len(waits) == 3
+    assert all(0.0 <= w <= cap for w, cap in zip(waits, (0.5, 1.0, 1.5)))  # min(backoff_max, backoff * 2**n)
+    # Full jitter: many draws of one interval spread over it, not one fixed value.
+    from app.client.transport import backoff_delay
+
+    draws = [backoff_delay(2, 0.5, 8.0) for _ in range(200)]
+    assert min(draws) >= 0.0 and max(draws) <= 2.0 and max(draws) - min(draws) > 1.0
+
+
+def test_retries_give_up_and_slow_answers_are_not_repeated() -> None:
+    seen: list[httpx.Request] = []
+    with FictusClient("http://fictus.invalid", "k", connect_retries=2,
+                      transport=_flaky([httpx.ConnectError("refused")] * 5, {}, seen)) as fx:
+        fx._t.sleep = lambda _s: None
+        with pytest.raises(FictusConnectionError):
+            fx.health()
+    assert len(seen) == 3  # the first try and two retries
+    seen.clear()
+    with FictusClient("http://fictus.invalid", "k", transport=_flaky([httpx.ReadTimeout("slow")], {}, seen)) as fx:
+        fx._t.sleep = lambda _s: None
+        with pytest.raises(FictusConnectionError):
+            fx.health()
+    assert len(seen) == 1  # the service may still be working on it
+
+
+def test_a_retried_job_submission_keeps_its_idempotency_key() -> None:
+    seen: list[httpx.Request] = []
+    job = {"id": "job_1", "kind": "validate", "status": "queued", "attempt": 0, "max_attempts": 3,
+           "progress_stage": None, "progress_percent": 0.0, "error": None, "model_id": "md_1",
+           "created_at": "2026-01-01T00:00:00Z", "started_at": None, "finished_at": None}
+    with FictusClient("http://fictus.invalid", "k", transport=_flaky([httpx.ConnectError("refused")], job, seen)) as fx:
+        fx._t.sleep = lambda _s: None
+        got = fx.validate("md_1", {}, wait=False)
+        assert got.id == "job_1" and not got.done
+        keys = [r.headers.get("Idempotency-Key") for r in seen]
+        assert len(keys) == 2 and keys[0] and keys[0] == keys[1]
+        fx.validate("md_1", {}, wait=False)
+        assert seen[-1].headers["Idempotency-Key"] != keys[0]  # a new call is a new submission
+
+
+def test_answers_are_checked_against_the_servers_response_models() -> None:
+    seen: list[httpx.Request] = []
+    with FictusClient("http://fictus.invalid", "k", transport=_flaky([], {"id": "job_1", "status": "queued"}, seen)) as fx:
+        with pytest.raises(UnexpectedResponse, match="kind"):  # JobOut requires kind
+            fx.get_job("job_1")
 
 
 # --------------------------------------------------------------------------- command line
