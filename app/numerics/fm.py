@@ -16,6 +16,17 @@ Structural half of Karpel & Wieseman (1994):
 :func:`direct_modes` is the full-order reference solution of the same
 solver (no fictitious masses), for validation.
 
+Why one module of about 1,150 lines: the three steps are one chain of the
+paper's equations over shared state.  The FM modes (Eqs. 1-3), the basic
+system (Eqs. 6-10) and the actual-case solution (Eqs. 16-23) use the same
+input checks on ``K``, ``M``, ``M_f`` and the same normalization of ``phi_f``,
+and :class:`ReducedModel` is the stored array format (``_FORMAT``) that the
+build writes and every query reads; splitting them would spread one format
+and one set of conventions over modules that always change together.  What
+stands apart already lives apart: the a-posteriori error estimate
+(:mod:`app.numerics.fm_estimate`) and the external-modal-basis build
+(:mod:`app.numerics.fm_modal`).
+
 Examples
 --------
 >>> from app.examples.lattice import lattice_model

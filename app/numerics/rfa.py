@@ -42,6 +42,16 @@ geometrically from ``-0.02 k_max`` to ``-1.5 k_max`` (the earlier quadratic
 rule ``-1.7 k_max (l/(m+1))^2`` remains available as
 ``spacing="quadratic"``).
 
+Why one module of about 1,200 lines
+-----------------------------------
+Roger's and the Minimum-State fits share everything but the solver: the
+table and lag checks, the k = 0 / k_f constraints (the map ``T`` below), the
+weights, the per-term Gram matrices ``H_ij`` and ``b_ij``, and the
+:class:`RationalApproximation` they both return.  The Minimum-State solvers
+(variable-projection Gauss-Newton and ALS) are the private tail of the module
+and operate on those same arrays, so a split would export the internals of
+one derivation to another module.
+
 Fitting procedure
 -----------------
 The weighted error ``J = sum_ijk |W_ij(k) e_ij(k)|^2`` is bilinear in
