@@ -65,31 +65,24 @@ def cmd_revoke_key(settings: Settings, args: argparse.Namespace) -> int:
     return 0
 
 
-def load_example(ctx, tenant_id: str) -> str:  # noqa: ANN001
-    """Upload the bundled wing+store structure and queue its FM model (idempotent)."""
-    import numpy as np
+def load_example(ctx, tenant_id: str, tenant_name: str = LOCAL_TENANT, *, run_jobs: bool = False) -> str:  # noqa: ANN001
+    """Seed the bundled example (app.examples.seed) and return its model id (idempotent).
 
-    from app.examples.bundled import EXAMPLE_NAME, example_aero, example_definition, example_wing
-    from app.services.aero import store_aero
-    from app.schemas.models import ModelCreate
-    from app.services.models import create_model
-    from app.services.structures import store_structure
+    With ``run_jobs`` the seeded builds, sweep and validation run here, so that
+    every example of the API documentation answers as soon as the server is up.
+    """
+    from app.examples.seed import seed_example
 
-    wing = example_wing()
-    res = store_structure(
-        ctx,
-        tenant_id,
-        wing.K,
-        wing.M,
-        labels=np.asarray(wing.dof_labels, dtype=np.int64),
-        units=wing.units,
-        name=EXAMPLE_NAME,
-        meta={"description": wing.description},
-    )
-    aero, _ = store_aero(ctx, tenant_id, **example_aero(wing))
-    defn = example_definition(res.row.id, wing, aero.id)
-    model, _job, _created = create_model(ctx, tenant_id, ModelCreate.model_validate(defn))
-    return model.id
+    ids = seed_example(ctx, tenant_id, tenant_name)
+    if run_jobs:
+        from app.services import jobs as jobq
+        from worker.loop import run_job, worker_id
+
+        seeded = tuple(v for k, v in ids.items() if k.endswith("_job"))
+        owner = worker_id()
+        while (lease := jobq.claim(ctx, owner, job_ids=seeded)) is not None:
+            run_job(ctx, lease)
+    return ids["model"]
 
 
 def local_key(ctx) -> tuple[str, str]:  # noqa: ANN001
@@ -115,7 +108,8 @@ def cmd_serve(settings: Settings, args: argparse.Namespace) -> int:
     tid, key = local_key(ctx)
     model_id = None
     if not args.no_example:
-        model_id = load_example(ctx, tid)
+        print("seeding the bundled example ...", flush=True)
+        model_id = load_example(ctx, tid, run_jobs=True)
     ctx.close()
     workers = []
     env = dict(os.environ)

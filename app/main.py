@@ -20,6 +20,8 @@ from app.api import structures as structures_api
 from app.api.gate import AuthGateMiddleware
 from app.api.limits import BodyLimitMiddleware
 from app.api.openapi_examples import install_examples
+from app.api.openapi_docs import content
+from app.schemas.responses import Health, Readiness
 from app.observability import JobsCollector, Metrics, RequestContextMiddleware, configure_logging
 from app.errors import Unauthorized
 from app.services.context import Context
@@ -94,7 +96,7 @@ def create_app(settings: Settings | None = None, ctx: Context | None = None) -> 
     app.include_router(pages_api.router)
 
     @app.get("/metrics", tags=["health"], summary="Prometheus metrics", include_in_schema=True,
-             responses={200: {"content": {"text/plain": {}}}})
+             responses=content(None, "text/plain"))
     def metrics_endpoint(request: Request) -> Response:
         """Request latency of this process; with ``FICTUS_METRICS_TOKEN`` as a Bearer token, also the
         job counts, durations and queue depth, which span every tenant and are not shown without it."""
@@ -110,11 +112,12 @@ def create_app(settings: Settings | None = None, ctx: Context | None = None) -> 
             text += generate_latest(jobs_metrics.registry)
         return Response(text, media_type=CONTENT_TYPE_LATEST)
 
-    @app.get("/healthz", tags=["health"], summary="Liveness")
+    @app.get("/healthz", tags=["health"], summary="Liveness", response_model=Health)
     def healthz() -> dict[str, str]:
         return {"status": "ok", "version": __version__}
 
-    @app.get("/readyz", tags=["health"], summary="Readiness: database and blob store reachable")
+    @app.get("/readyz", tags=["health"], summary="Readiness: database and blob store reachable",
+             responses={**content(Readiness), 503: {"model": Readiness, "description": "The database or the blob store is unreachable."}})
     def readyz() -> JSONResponse:
         c: Context = app.state.ctx
         checks = {}

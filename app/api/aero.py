@@ -8,10 +8,12 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Depends, File, Form, Response, UploadFile
 
 from app.api.deps import get_ctx, get_principal
+from app.api.openapi_docs import content
 from app.api.pagination import Limit, Offset, page
 from app.api.uploads import spooled
 from app.db.models import AeroDataset
 from app.errors import InvalidInput
+from app.schemas.responses import AeroOut, AeroPage, AeroUploaded, ModalBasisOut, ModalBasisUploaded
 from app.services import aero as svc
 from app.services.context import Context
 from app.services.structures import parse_units
@@ -34,7 +36,8 @@ def _json_list(raw: str | None, field: str, kind: type) -> list | None:
     return [kind(v) for v in val]
 
 
-@router.post("/aero", status_code=201, summary="Upload a GAF table Q(ik) (physical or modal basis)")
+@router.post("/aero", status_code=201, response_model=AeroUploaded, summary="Upload a GAF table Q(ik) (physical or modal basis)",
+             responses=content(AeroUploaded, description="Identical table was already stored: the existing dataset."))
 def upload_aero(
     response: Response,
     file: Annotated[UploadFile, File(description=".npz with 'Q' (n_k, n_rows, n_cols) complex and optionally 'k'; a .npy Q; "
@@ -74,19 +77,21 @@ def upload_aero(
     return svc.aero_out(row, created)
 
 
-@router.get("/aero", summary="List aero datasets")
+@router.get("/aero", response_model=AeroPage, summary="List aero datasets")
 def list_aero(
     limit: Limit = 50, offset: Offset = 0, principal: Principal = Depends(get_principal), ctx: Context = Depends(get_ctx)
 ) -> dict[str, Any]:
     return page(ctx, AeroDataset, principal.tenant_id, limit, offset, svc.aero_out)
 
 
-@router.get("/aero/{aero_id}", summary="Show an aero dataset")
+@router.get("/aero/{aero_id}", response_model=AeroOut, summary="Show an aero dataset")
 def get_aero(aero_id: str, principal: Principal = Depends(get_principal), ctx: Context = Depends(get_ctx)) -> dict[str, Any]:
     return svc.aero_out(svc.get_aero(ctx, principal.tenant_id, aero_id))
 
 
-@router.post("/modal-bases", status_code=201, summary="Upload an external fictitious-mass modal basis", tags=["aero"])
+@router.post("/modal-bases", status_code=201, response_model=ModalBasisUploaded, tags=["aero"],
+             summary="Upload an external fictitious-mass modal basis",
+             responses=content(ModalBasisUploaded, description="Identical basis was already stored: the existing one."))
 def upload_modal_basis(
     response: Response,
     file: Annotated[UploadFile, File(description=".npz: omega_f (n_f,), GM_f (n_f,) or (n_f,n_f), phi_f (n_dofs, n_f) rows "
@@ -111,7 +116,7 @@ def upload_modal_basis(
     return modal.modal_out(row, created)
 
 
-@router.get("/modal-bases/{basis_id}", summary="Show a modal basis", tags=["aero"])
+@router.get("/modal-bases/{basis_id}", response_model=ModalBasisOut, summary="Show a modal basis", tags=["aero"])
 def get_modal_basis(basis_id: str, principal: Principal = Depends(get_principal), ctx: Context = Depends(get_ctx)) -> dict[str, Any]:
     from app.services import modal
 

@@ -8,10 +8,12 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Depends, Header, Query, Response
 
 from app.api.deps import get_ctx, get_principal
+from app.api.openapi_docs import content
 from app.api.pagination import Limit, Offset, page
 from app.db.models import Job, Model
 from app.errors import Conflict
-from app.schemas.models import FrequencyQuery, JobOut, ModelCreate, ModelOut, ValidationCreate
+from app.schemas.models import FrequencyQuery, ModelCreate, ValidationCreate
+from app.schemas.responses import FrequencyResult, JobOut, JobPage, ModelOut, ModelPage, ModelStatus
 from app.services import jobs as jobq
 from app.services import models as svc
 from app.services import queries
@@ -57,7 +59,8 @@ def model_out(model: Model, job: Job | None) -> ModelOut:
     )
 
 
-@router.post("/models", status_code=202, response_model=ModelOut, summary="Define a reduced FM model and queue its build")
+@router.post("/models", status_code=202, response_model=ModelOut, summary="Define a reduced FM model and queue its build",
+             responses=content(ModelOut, description="The same definition was submitted before: the existing model."))
 def create_model(
     body: ModelCreate,
     response: Response,
@@ -74,15 +77,15 @@ def create_model(
     return model_out(model, job)
 
 
-@router.get("/models", summary="List models")
+@router.get("/models", response_model=ModelPage, summary="List models")
 def list_models(
     limit: Limit = 50,
     offset: Offset = 0,
-    status: Annotated[str | None, Query(pattern="^(queued|building|ready|failed)$")] = None,
+    status: Annotated[ModelStatus | None, Query(description="Only models in this build state.")] = None,
     principal: Principal = Depends(get_principal),
     ctx: Context = Depends(get_ctx),
 ) -> dict[str, Any]:
-    filters = [Model.status == status] if status else []
+    filters = [Model.status == status.value] if status else []
     return page(ctx, Model, principal.tenant_id, limit, offset, lambda r: model_out(r, None).model_dump(mode="json"), *filters)
 
 
@@ -92,31 +95,9 @@ def get_model(model_id: str, principal: Principal = Depends(get_principal), ctx:
     return model_out(model, job)
 
 
-FREQ_DOC = {
-    200: {
-        "description": "Frequencies (Hz, rad/s) per case and mode, ascending, with a-posteriori error estimates.",
-        "content": {
-            "application/json": {
-                "example": {
-                    "model_id": "md_...",
-                    "build_version": 1,
-                    "parameters": ["k_theta"],
-                    "n_cases": 1,
-                    "n_modes": 2,
-                    "values": [[2382.0]],
-                    "frequency_hz": [[5.2, 7.1]],
-                    "omega_rad_s": [[32.7, 44.6]],
-                    "error_estimate": [[1e-6, 2e-6]],
-                    "flagged": [[False, False]],
-                    "error_threshold": 0.05,
-                }
-            }
-        },
-    }
-}
-
-
-@router.post("/models/{model_id}/frequencies", responses=FREQ_DOC, summary="Natural frequencies of actual cases (Eqs. 16-23)")
+@router.post("/models/{model_id}/frequencies",
+             responses=content(FrequencyResult, description="Frequencies (Hz, rad/s) per case and mode, ascending, with a-posteriori error estimates."),
+             summary="Natural frequencies of actual cases (Eqs. 16-23)")
 def frequencies(
     model_id: str, body: FrequencyQuery, principal: Principal = Depends(get_principal), ctx: Context = Depends(get_ctx)
 ) -> Response:
@@ -186,7 +167,7 @@ def enqueue_once(ctx: Context, tenant_id: str, kind: str, model_id: str, params:
 jobs_router = APIRouter(prefix="/v1", tags=["jobs"])
 
 
-@jobs_router.get("/jobs", summary="List jobs")
+@jobs_router.get("/jobs", response_model=JobPage, summary="List jobs")
 def list_jobs(
     limit: Limit = 50, offset: Offset = 0, principal: Principal = Depends(get_principal), ctx: Context = Depends(get_ctx)
 ) -> dict[str, Any]:

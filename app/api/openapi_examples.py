@@ -24,6 +24,8 @@ entry still gets generic problem examples, and :func:`missing_examples` lists it
 Examples
 --------
 >>> from fastapi import FastAPI
+
+from app.api.openapi_docs import rename_schemas
 >>> app = FastAPI()
 >>> @app.get("/healthz")
 ... def healthz() -> dict[str, str]:
@@ -41,6 +43,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from fastapi import FastAPI
+
+from app.api.openapi_docs import rename_schemas
 
 PROBLEM = "application/problem+json"
 PROBLEM_BASE = "https://fictus.dev/problems/"
@@ -575,7 +579,7 @@ EXAMPLES: dict[tuple[str, str], OperationExamples] = {
         invalid=("structure_id", "structure_id: give exactly one of structure_id or modal_basis_id"),
     ),
     ("GET", "/v1/models"): OperationExamples(success={"application/json": _page([{**_MODEL, "job": None}])},
-                                             invalid=("status", "status: String should match pattern '^(queued|building|ready|failed)$'")),
+                                             invalid=("status", "status: Input should be 'queued', 'building', 'ready' or 'failed'")),
     ("GET", "/v1/models/{model_id}"): OperationExamples(success={"application/json": _MODEL}),
     ("POST", "/v1/models/{model_id}/frequencies"): OperationExamples(
         request=_named(
@@ -713,7 +717,7 @@ EXAMPLES: dict[tuple[str, str], OperationExamples] = {
         invalid=("input.type", "this model's aero table has no gust column"),
     ),
     ("GET", "/v1/jobs/{job_id}/download"): OperationExamples(
-        success={"application/json": _SWEEP_JOB_RESULT, "text/csv": _SWEEP_JOB_CSV},
+        success={"application/json": _SWEEP_JOB_RESULT, "text/csv": _SWEEP_JOB_CSV, "image/svg+xml": _SVG},
         errors={409: ("The job has not finished.", f"job {SWEEP_JOB_ID} is running", "job_id")},
         invalid=("job_id", "only sweep jobs have downloadable results"),
     ),
@@ -756,7 +760,8 @@ EXAMPLES: dict[tuple[str, str], OperationExamples] = {
 
 _TITLES = {400: ("bad-request", "Bad request"), 401: ("unauthorized", "Unauthorized"), 404: ("not-found", "Not found"),
            409: ("conflict", "Conflict"), 413: ("payload-too-large", "Payload too large"),
-           422: ("invalid-input", "Invalid input"), 429: ("rate-limited", "Too many requests")}
+           415: ("unsupported-media-type", "Unsupported media type"), 422: ("invalid-input", "Invalid input"),
+           429: ("rate-limited", "Too many requests"), 503: ("unavailable", "Service unavailable")}
 
 PROBLEM_SCHEMA = {
     "title": "Problem",
@@ -771,6 +776,8 @@ PROBLEM_SCHEMA = {
         "errors": {"type": "array", "items": {"type": "object", "properties": {
             "field": {"type": ["string", "null"]}, "message": {"type": "string"}}}},
         "instance": {"type": "string"},
+        "retry_after_seconds": {"type": "number", "description": "429: seconds until the next request is accepted."},
+        "limit": {"description": "413: the limit that was exceeded."},
     },
     "required": ["type", "title", "status", "detail"],
     "additionalProperties": True,
@@ -834,6 +841,18 @@ def _problems(method: str, path: str, op: dict[str, Any], spec: OperationExample
             detail = f"{fld}: Input should be a valid value"
         out[422] = ("Invalid input: `field` names it, `errors` lists every problem.",
                     problem_example(422, detail, fld, instance))
+    if "requestBody" in op:
+        # The default limits of app.settings.Settings.
+        multipart = "multipart/form-data" in op["requestBody"].get("content", {})
+        setting, limit = ("FICTUS_MAX_UPLOAD_BYTES", 2 * 1024**3) if multipart else ("FICTUS_MAX_JSON_BYTES", 16 * 1024**2)
+        out[413] = (f"The request body is larger than the server accepts ({setting}).",
+                    problem_example(413, f"request body of {limit + 1} bytes exceeds the limit of {limit}", None, instance))
+    if op.get("security"):
+        out[429] = ("This API key's rate limit is exhausted: retry after `Retry-After` seconds.",
+                    {**problem_example(429, "rate limit of 200 requests/s (burst 400) exceeded; retry in 0.01 s",
+                                       "X-API-Key", instance), "retry_after_seconds": 0.005})
+        out[503] = ("The database is unreachable: retry after `Retry-After` seconds.",
+                    problem_example(503, "the database is unavailable; retry shortly", None, instance))
     for status, (description, detail, fld) in (spec.errors if spec else {}).items():
         out[status] = (description, problem_example(status, detail, fld, instance))
     return out
@@ -944,6 +963,8 @@ def install_examples(app: FastAPI) -> None:
     Examples
     --------
     >>> from fastapi import FastAPI
+
+from app.api.openapi_docs import rename_schemas
     >>> app = FastAPI()
     >>> install_examples(app)
     >>> "Problem" in app.openapi()["components"]["schemas"]
@@ -954,7 +975,7 @@ def install_examples(app: FastAPI) -> None:
 
     def openapi() -> dict[str, Any]:
         if app.openapi_schema is None or app.openapi_schema is not done.get("schema"):
-            app.openapi_schema = add_examples(original())
+            app.openapi_schema = add_examples(rename_schemas(original()))
             done["schema"] = app.openapi_schema
         return app.openapi_schema
 

@@ -11,8 +11,18 @@ from fastapi import APIRouter, Depends, Header, Query, Response
 
 from app.api.deps import get_ctx, get_principal
 from app.api.models import enqueue_once
+from app.api.openapi_docs import content
 from app.errors import InvalidInput
-from app.schemas.models import JobOut
+from app.schemas.responses import (
+    FlutterResult,
+    FrequencyResponseResult,
+    JobOut,
+    RfaResult,
+    RootLocusResult,
+    StateSpaceResult,
+    SweepResult,
+    TimeResponseResult,
+)
 from app.schemas.stability import (
     FlutterQuery,
     FrequencyResponseQuery,
@@ -45,13 +55,14 @@ def _json(out: Any) -> Response:
     return Response(orjson.dumps(out, option=orjson.OPT_SERIALIZE_NUMPY), media_type="application/json")
 
 
-@router.post("/models/{model_id}/flutter", summary="Flutter and divergence crossings of an actual case")
+@router.post("/models/{model_id}/flutter", summary="Flutter and divergence crossings of an actual case",
+             responses=content(FlutterResult))
 def flutter(model_id: str, body: FlutterQuery, principal: Principal = Depends(get_principal), ctx: Context = Depends(get_ctx)) -> Response:
     return _json(_heavy(ctx, lambda: svc.flutter(ctx, principal.tenant_id, model_id, body)))
 
 
 @router.post("/models/{model_id}/root-locus", summary="Tracked root-locus branches vs q (JSON, SVG or PNG)",
-             responses={200: {"content": {"application/json": {}, "image/svg+xml": {}, "image/png": {}}}})
+             responses=content(RootLocusResult, "image/svg+xml", "image/png"))
 def root_locus(model_id: str, body: RootLocusQuery, principal: Principal = Depends(get_principal), ctx: Context = Depends(get_ctx)) -> Response:
     out = _heavy(ctx, lambda: svc.root_locus(ctx, principal.tenant_id, model_id, body))
     if isinstance(out, bytes):
@@ -60,7 +71,7 @@ def root_locus(model_id: str, body: RootLocusQuery, principal: Principal = Depen
 
 
 @router.post("/models/{model_id}/state-space", summary="Eq. 14 system matrix A (and B) at (q, V)",
-             responses={200: {"content": {"application/json": {}, "application/x-npz": {}}}})
+             responses=content(StateSpaceResult, "application/x-npz"))
 def state_space(model_id: str, body: StateSpaceQuery, principal: Principal = Depends(get_principal), ctx: Context = Depends(get_ctx)) -> Response:
     out = _heavy(ctx, lambda: svc.state_space(ctx, principal.tenant_id, model_id, body))
     if isinstance(out, bytes):
@@ -69,7 +80,7 @@ def state_space(model_id: str, body: StateSpaceQuery, principal: Principal = Dep
 
 
 @router.post("/models/{model_id}/frequency-response", summary="Open-loop responses, commands/gusts → sensors, and loop margins",
-             responses={200: {"content": {"application/json": {}, "image/svg+xml": {}, "image/png": {}}}})
+             responses=content(FrequencyResponseResult, "image/svg+xml", "image/png"))
 def frequency_response(model_id: str, body: FrequencyResponseQuery, principal: Principal = Depends(get_principal),
                        ctx: Context = Depends(get_ctx)) -> Response:
     out = _heavy(ctx, lambda: svc.frequency_response(ctx, principal.tenant_id, model_id, body))
@@ -77,7 +88,7 @@ def frequency_response(model_id: str, body: FrequencyResponseQuery, principal: P
 
 
 @router.post("/models/{model_id}/time-response", summary="Response to a command step or a discrete gust",
-             responses={200: {"content": {"application/json": {}, "image/svg+xml": {}, "image/png": {}}}})
+             responses=content(TimeResponseResult, "image/svg+xml", "image/png"))
 def time_response(model_id: str, body: TimeResponseQuery, principal: Principal = Depends(get_principal),
                   ctx: Context = Depends(get_ctx)) -> Response:
     out = _heavy(ctx, lambda: svc.time_response(ctx, principal.tenant_id, model_id, body))
@@ -93,7 +104,8 @@ def _render_sweep(result: dict[str, Any], fmt: str) -> Response:
 
 
 @router.post("/models/{model_id}/sweeps", summary="Frequencies and flutter over a 1-D or 2-D grid of variation values",
-             responses={200: {"content": {"application/json": {}, "text/csv": {}, "image/svg+xml": {}, "image/png": {}}}, 413: {"description": "Too many points: submit a sweep job."}})
+             responses={**content(SweepResult, "text/csv", "image/svg+xml", "image/png"),
+                        413: {"description": "Too many points: submit a sweep job."}})
 def sweep(model_id: str, body: SweepQuery, principal: Principal = Depends(get_principal), ctx: Context = Depends(get_ctx)) -> Response:
     return _render_sweep(_heavy(ctx, lambda: svc.sweep(ctx, principal.tenant_id, model_id, body)), body.format)
 
@@ -114,7 +126,8 @@ def sweep_job(
                         f"POST /v1/models/{model_id}/sweep-jobs")
 
 
-@router.get("/jobs/{job_id}/download", summary="A sweep job's result as JSON, CSV, SVG or PNG")
+@router.get("/jobs/{job_id}/download", summary="A sweep job's result as JSON, CSV, SVG or PNG",
+            responses=content(SweepResult, "text/csv", "image/svg+xml", "image/png"))
 def download(
     job_id: str,
     format: Annotated[str, Query(pattern="^(json|csv|svg|png)$")] = "json",
@@ -136,7 +149,7 @@ def download(
 
 
 @router.get("/models/{model_id}/rfa", summary="The fitted Eq. 13 matrices (JSON or .npz) and fit diagnostics",
-            responses={200: {"content": {"application/json": {}, "application/x-npz": {}}}})
+            responses=content(RfaResult, "application/x-npz"))
 def rfa(
     model_id: str,
     format: Annotated[str, Query(pattern="^(json|npz)$")] = "json",
@@ -161,7 +174,7 @@ def rfa(
 
 
 @router.get("/models/{model_id}/rfa/plot", summary="Tabulated vs fitted GAF terms (SVG or PNG)",
-            responses={200: {"content": {"image/svg+xml": {}, "image/png": {}}}})
+            responses=content(None, "image/svg+xml", "image/png"))
 def rfa_plot(
     model_id: str,
     terms: Annotated[str, Query(description="Terms as 'i,j;i,j' (0-based row,column).", pattern=r"^\d+,\d+(;\d+,\d+)*$")] = "0,0",

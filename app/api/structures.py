@@ -7,10 +7,12 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Depends, File, Form, Response, UploadFile
 
 from app.api.deps import get_ctx, get_principal
+from app.api.openapi_docs import content
 from app.api.pagination import Limit, Offset, page
 from app.api.uploads import spooled
 from app.db.models import Matrix, Structure
 from app.errors import InvalidInput, NotFound
+from app.schemas.responses import MatrixOut, MatrixPage, MatrixUploaded, StructureOut, StructurePage, StructureUploaded
 from app.services import structures as svc
 from app.services.context import Context
 from app.services.tenants import Principal
@@ -20,7 +22,8 @@ router = APIRouter(prefix="/v1", tags=["structures"])
 FORMATS = "npz, npy, mtx (Matrix Market), op4, dmig, mat, hdf5; detected from content when omitted"
 
 
-@router.post("/structures", status_code=201, summary="Upload a finite-element structure (M, K)")
+@router.post("/structures", status_code=201, response_model=StructureUploaded, summary="Upload a finite-element structure (M, K)",
+             responses=content(StructureUploaded, description="Identical content was already stored: the existing structure."))
 def upload_structure(
     response: Response,
     mass: Annotated[UploadFile, File(description="Mass matrix M (sparse, symmetric).")],
@@ -50,19 +53,20 @@ def upload_structure(
     return svc.structure_out(res.row, res.created)
 
 
-@router.get("/structures", summary="List structures")
+@router.get("/structures", response_model=StructurePage, summary="List structures")
 def list_structures(
     limit: Limit = 50, offset: Offset = 0, principal: Principal = Depends(get_principal), ctx: Context = Depends(get_ctx)
 ) -> dict[str, Any]:
     return page(ctx, Structure, principal.tenant_id, limit, offset, svc.structure_out)
 
 
-@router.get("/structures/{structure_id}", summary="Show a structure")
+@router.get("/structures/{structure_id}", response_model=StructureOut, summary="Show a structure")
 def get_structure(structure_id: str, principal: Principal = Depends(get_principal), ctx: Context = Depends(get_ctx)) -> dict[str, Any]:
     return svc.structure_out(svc.get_structure(ctx, principal.tenant_id, structure_id))
 
 
-@router.post("/matrices", status_code=201, summary="Upload one sparse matrix (e.g. a ΔK/ΔM variation pattern)")
+@router.post("/matrices", status_code=201, response_model=MatrixUploaded, summary="Upload one sparse matrix (e.g. a ΔK/ΔM variation pattern)",
+             responses=content(MatrixUploaded, description="Identical content was already stored: the existing matrix."))
 def upload_matrix(
     response: Response,
     file: Annotated[UploadFile, File(description="The matrix.")],
@@ -80,14 +84,14 @@ def upload_matrix(
     return svc.matrix_out(row, created)
 
 
-@router.get("/matrices", summary="List matrices")
+@router.get("/matrices", response_model=MatrixPage, summary="List matrices")
 def list_matrices(
     limit: Limit = 50, offset: Offset = 0, principal: Principal = Depends(get_principal), ctx: Context = Depends(get_ctx)
 ) -> dict[str, Any]:
     return page(ctx, Matrix, principal.tenant_id, limit, offset, svc.matrix_out)
 
 
-@router.get("/matrices/{matrix_id}", summary="Show a matrix")
+@router.get("/matrices/{matrix_id}", response_model=MatrixOut, summary="Show a matrix")
 def get_matrix(matrix_id: str, principal: Principal = Depends(get_principal), ctx: Context = Depends(get_ctx)) -> dict[str, Any]:
     with ctx.db.session() as s:
         row = s.get(Matrix, matrix_id)

@@ -62,3 +62,36 @@ def example_definition(structure_id: str, wing: WingStoreModel, aero_id: str | N
         "damping": 0.01,
         **({"aero": {"dataset_id": aero_id, "rfa": EXAMPLE_RFA}} if aero_id else {}),
     }
+
+
+CONTROL_AERO_NAME = "example: strip theory with a trailing-edge flap"
+CONTROL_MODEL_NAME = "example: wing + tip store, flap and pitch-rate feedback"
+ACTUATOR_THIRD_ORDER = [6.6974e6, 78167.0, 414.69]
+"""[a0, a1, a2] of a0/(s³ + a2 s² + a1 s + a0): poles at 30 Hz (real) and 30 Hz, ζ = 0.6 (pair)."""
+
+
+def example_control_aero(wing: WingStoreModel) -> dict[str, Any]:
+    """The example's GAF table with the outboard flap's control column appended (n_control = 1)."""
+    import numpy as np
+
+    from app.examples.wing_control import wing_control_gaf
+
+    aero = example_aero(wing)
+    Q_c = wing_control_gaf(wing, aero["k"])
+    return {**aero, "Q": np.concatenate([aero["Q"], Q_c], axis=2), "n_control": 1, "name": CONTROL_AERO_NAME}
+
+
+def example_control() -> dict[str, Any]:
+    """The flap on a 30 Hz actuator with tip pitch-rate feedback (app.examples.wing_control), as a model section."""
+    return {
+        "surfaces": [None],
+        "actuators": [{"third_order": ACTUATOR_THIRD_ORDER}],
+        "sensors": [{"name": "tip_pitch_rate", "sites": [{"grid": 124, "component": 5}], "kind": "velocity"}],
+        "law": {"gain": [[0.02]]},
+    }
+
+
+def example_control_definition(structure_id: str, wing: WingStoreModel, aero_id: str) -> dict[str, Any]:
+    """The bundled model with the flap column, actuator, sensor and law: frequency and time responses."""
+    return {**example_definition(structure_id, wing, aero_id), "name": CONTROL_MODEL_NAME,
+            "control": example_control()}

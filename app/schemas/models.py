@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-from datetime import datetime
 from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from app.schemas.responses import JobOut, ModelOut  # noqa: F401  (re-exported: the answers to these bodies)
 
 
 class DofRef(BaseModel):
@@ -276,36 +277,6 @@ class ModelCreate(BaseModel):
         elif self.damping < 0:
             raise ValueError("damping: must be >= 0")
         return self
-
-
-class JobOut(BaseModel):
-    id: str
-    kind: str
-    status: str
-    attempt: int
-    max_attempts: int
-    progress_stage: str | None
-    progress_percent: float
-    error: str | None
-    model_id: str | None
-    result: dict[str, Any] | None = None
-    created_at: datetime
-    started_at: datetime | None
-    finished_at: datetime | None
-
-
-class ModelOut(BaseModel):
-    id: str
-    name: str | None
-    structure_id: str | None
-    modal_basis_id: str | None = None
-    status: str
-    build_version: int
-    definition: dict[str, Any]
-    summary: dict[str, Any] | None
-    error: str | None
-    job: JobOut | None = None
-    created_at: datetime
 
 
 class FrequencyQuery(BaseModel):

@@ -1,0 +1,383 @@
+"""Response bodies of every operation: what the service answers, as pydantic models.
+
+The query endpoints write their answers with orjson straight from numpy arrays
+(see ``app/api/models.py``); these models document those answers in the
+OpenAPI document and are checked against the live service by
+``tests/test_openapi_responses.py``.  The upload and listing endpoints use them
+as ``response_model``.
+
+Conventions shared by the fields below: frequencies in Hz and rad/s,
+dynamic pressure ``dynamic_pressure`` (q) and velocity in the uploaded units,
+reduced frequency k = omega*b/V with b the reference semichord.  A number the
+service could not compute (NaN) is written as ``null``, hence ``float | None``
+in arrays that can hold one.  Index bases: DOF indices (``dofs``, ``dof``) and
+RFA term indices are 0-based; mode numbers (``mode``, ``main_participants``,
+``flutter_mode``, ``branch.mode``) are 1-based, counted in ascending basic
+frequency.
+"""
+
+from __future__ import annotations
+
+from datetime import datetime
+from enum import Enum
+from typing import Any, Generic, Literal, TypeVar
+
+from pydantic import BaseModel, ConfigDict, Field
+
+Num = float | None
+"""A number, or null where the service found none (NaN)."""
+
+
+class JobStatus(str, Enum):
+    """Where a background job is: queued → running → succeeded | failed | cancelled."""
+
+    queued = "queued"
+    running = "running"
+    succeeded = "succeeded"
+    failed = "failed"
+    cancelled = "cancelled"
+
+
+class JobKind(str, Enum):
+    """What a background job does; sweep jobs may fan out into parts and a merge."""
+
+    build = "build"
+    validate = "validate"
+    sweep = "sweep"
+    sweep_part = "sweep_part"
+    sweep_merge = "sweep_merge"
+
+
+class ModelStatus(str, Enum):
+    """Build state of a model: queued → building → ready | failed."""
+
+    queued = "queued"
+    building = "building"
+    ready = "ready"
+    failed = "failed"
+
+
+class _Out(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class StoredUpload(_Out):
+    """Fields every stored upload has."""
+
+    id: str
+    name: str | None
+    sha256: str = Field(..., description="Content hash; identical content is stored once per tenant.")
+    created_at: datetime
+
+
+class _Uploaded(_Out):
+    deduplicated: bool = Field(..., description="True when identical content was already stored (status 200).")
+
+
+class MassStiffnessNnz(_Out):
+    mass: int
+    stiffness: int
+
+
+class StructureOut(StoredUpload):
+    """A finite-element structure (M, K)."""
+
+    n_dof: int
+    nnz: MassStiffnessNnz
+    has_labels: bool = Field(..., description="Whether (grid, component) labels were given for the DOFs.")
+    units: dict[str, Any] | None
+    meta: dict[str, Any] | None
+
+
+class MatrixOut(StoredUpload):
+    """One sparse matrix, e.g. a ΔK or ΔM variation pattern."""
+
+    shape: list[int] = Field(..., min_length=2, max_length=2)
+    nnz: int
+    meta: dict[str, Any] | None
+
+
+class AeroOut(StoredUpload):
+    """A generalized aerodynamic force table Q(ik)."""
+
+    mach: float
+    semichord: float = Field(..., description="Reference semichord b; k = ω b / V.")
+    basis: Literal["physical", "modal"]
+    declared_convention: Literal["nastran", "eq14"]
+    stored_convention: Literal["eq14"]
+    n_k: int
+    k: list[float]
+    shape: list[int] = Field(..., min_length=3, max_length=3, description="[n_k, n_rows, n_cols]")
+    n_control: int
+    n_gust: int
+    dofs: list[int] | None = Field(..., description="physical basis: the 0-based DOF of each row.")
+    units: dict[str, Any] | None
+
+
+class ModalBasisOut(StoredUpload):
+    """An external fictitious-mass modal basis."""
+
+    n_modes: int
+    n_dof: int
+    has_labels: bool
+    units: dict[str, Any] | None
+
+
+class StructureUploaded(StructureOut, _Uploaded):
+    """The stored structure, as the upload answers it."""
+
+
+class MatrixUploaded(MatrixOut, _Uploaded):
+    """The stored matrix, as the upload answers it."""
+
+
+class AeroUploaded(AeroOut, _Uploaded):
+    """The stored GAF table, as the upload answers it."""
+
+
+class ModalBasisUploaded(ModalBasisOut, _Uploaded):
+    """The stored modal basis, as the upload answers it."""
+
+
+T = TypeVar("T")
+
+
+class Page(_Out, Generic[T]):
+    """One page of a list, oldest first unless the operation says otherwise."""
+
+    items: list[T]
+    total: int
+    limit: int
+    offset: int
+    next_offset: int | None = Field(..., description="Offset of the next page, null on the last one.")
+
+
+class StructurePage(Page[StructureOut]):
+    pass
+
+
+class MatrixPage(Page[MatrixOut]):
+    pass
+
+
+class AeroPage(Page[AeroOut]):
+    pass
+
+
+class ModeShapes(_Out):
+    dofs: list[int] = Field(..., description="0-based DOF indices of the rows.")
+    values: list[list[list[float]]] = Field(..., description="φ_b χ_a, (n_cases, n_dofs, n_modes).")
+
+
+class FrequencyResult(_Out):
+    """Natural frequencies per case (rows) and mode (columns), ascending (Eqs. 16, 17, 23)."""
+
+    model_id: str
+    build_version: int
+    parameters: list[str] = Field(..., description="Variation names, the columns of `values`.")
+    n_cases: int
+    n_modes: int
+    values: list[list[float]] = Field(..., description="Variation values of each case, (n_cases, n_parameters).")
+    frequency_hz: list[list[float]]
+    omega_rad_s: list[list[float]]
+    error_estimate: list[list[Num]] = Field(..., description="A-posteriori relative residual per mode.")
+    flagged: list[list[bool]] = Field(..., description="error above threshold, unknown, or the case is unstable.")
+    error_threshold: float
+    unstable: list[list[bool]] | None = Field(None, description="Modes of a case whose stiffness is not positive.")
+    mode_shapes: ModeShapes | None = None
+
+
+class CrossingBranch(_Out):
+    kind: str = Field(..., description="'structural' (a mode's branch) or 'lag' (an aerodynamic lag root).")
+    mode: int | None = Field(..., description="1-based mode number of the branch at q = 0.")
+    frequency_hz_at_q0: Num
+
+
+class Crossing(_Out):
+    """A root crossing the imaginary axis (flutter) or the origin (divergence)."""
+
+    type: Literal["flutter", "divergence"]
+    direction: Literal["destabilizing", "stabilizing"]
+    dynamic_pressure: float = Field(..., description="q at the crossing (q_F for flutter, q_D for divergence).")
+    velocity: float
+    density: Num
+    omega_rad_s: float
+    frequency_hz: float
+    reduced_frequency: float = Field(..., description="k = ω b / V.")
+    eigenvalue: list[float] = Field(..., min_length=2, max_length=2, description="[Re, Im] of the root, rad/s.")
+    slope: Num = Field(..., description="d Re(s) / dq at the crossing.")
+    branch: CrossingBranch
+    participation: list[float] = Field(..., description="Share of each basic mode (0-based position) in the root.")
+    main_participants: list[int] = Field(..., description="1-based modes with a share above 0.1.")
+    valid: bool = Field(..., description="Inside the tabulated k range and the fit's trusted region.")
+    method: str
+    q_rtol: float
+
+
+class FlutterResult(_Out):
+    model_id: str
+    build_version: int
+    variation: dict[str, float]
+    method: Literal["state_space", "pk"]
+    loop: Literal["open", "closed"]
+    damping: Literal["GB_ba", "GB_b"]
+    flight: dict[str, Any]
+    flutter: Crossing | None = Field(..., description="The lowest destabilizing flutter crossing, if any.")
+    divergence: Crossing | None = Field(..., description="The lowest destabilizing divergence crossing, if any.")
+    crossings: list[Crossing]
+    spurious: list[Crossing] = Field(..., description="Crossings rejected as artefacts of the fit or the tracking.")
+    k_range: list[float] = Field(..., min_length=2, max_length=2, description="Tabulated [k_min, k_max].")
+
+
+class LocusBranch(_Out):
+    kind: str
+    mode: int | None = Field(..., description="1-based mode number, null for a lag branch.")
+    re: list[Num]
+    im: list[Num]
+    frequency_hz: list[Num]
+    damping_ratio: list[Num] = Field(..., description="ζ = −Re(s)/|s| (NASTRAN's g ≈ 2ζ with the opposite sign).")
+
+
+class RootLocusResult(_Out):
+    model_id: str
+    variation: dict[str, float]
+    dynamic_pressure: list[float] = Field(..., description="q of each point of the branches.")
+    velocity: list[float]
+    branches: list[LocusBranch]
+    unresolved_steps: int
+
+
+class StateSpaceResult(_Out):
+    """Eq. 14's A (and B), or with ``loop`` the actuated system (A, B, C, D)."""
+
+    model_id: str | None = None
+    variation: dict[str, float]
+    dynamic_pressure: float
+    velocity: float
+    loop: Literal["open", "closed"] | None = None
+    states: list[str] | None = Field(None, description="Eq. 14 alone: ξ (1-based), ξ̇, then the aerodynamic lag states.")
+    inputs: str | None
+    outputs: str | None = None
+    A: list[list[float]]
+    B: list[list[float]] | None = None
+    C: list[list[float]] | None = None
+    D: list[list[float]] | None = None
+
+
+class Margins(_Out):
+    gain_margin_db: Num
+    phase_margin_deg: Num
+    phase_crossover_rad_s: Num
+    gain_crossover_rad_s: Num
+
+
+class FrequencyResponseResult(_Out):
+    """H(iω) from actuator commands (and gust inputs) to sensors, (n_omega, n_outputs, n_inputs)."""
+
+    variation: dict[str, float]
+    omega_rad_s: list[float]
+    outputs: list[str]
+    inputs: list[str]
+    magnitude_db: list[list[list[float]]]
+    phase_deg: list[list[list[float]]]
+    real: list[list[list[float]]]
+    imag: list[list[list[float]]]
+    margins: Margins | None = Field(..., description="Single-input or single-output loops only.")
+
+
+class TimeResponseResult(_Out):
+    variation: dict[str, float]
+    loop: Literal["open", "closed"]
+    t: list[float] = Field(..., description="Time, s.")
+    outputs: list[str]
+    y: list[list[float]] = Field(..., description="Sensor outputs, (n_t, n_outputs).")
+    deflections: list[list[float]] = Field(..., description="Surface deflections, (n_t, n_surfaces).")
+
+
+class SweepResult(_Out):
+    """One entry per grid point, the first parameter varying slowest (C order of `shape`)."""
+
+    model_config = ConfigDict(extra="allow")
+    model_id: str
+    parameters: list[str]
+    shape: list[int]
+    values: list[list[float]] = Field(..., description="All variation values per point, columns `all_parameters`.")
+    all_parameters: list[str]
+    frequency_hz: list[list[float]] | None = None
+    flagged: list[list[bool]] | None = None
+    flutter_dynamic_pressure: list[Num] | None = Field(None, description="q_F per point, null without flutter in range.")
+    flutter_frequency_hz: list[Num] | None = None
+    flutter_mode: list[int | None] | None = Field(None, description="1-based mode of the flutter branch.")
+    divergence_dynamic_pressure: list[Num] | None = Field(None, description="q_D per point, null without divergence.")
+
+
+class RfaResult(_Out):
+    """The fitted Eq. 13 matrices Q(s̄) ≈ A0 + A1 s̄ + A2 s̄² + D (s̄ I − R)⁻¹ E s̄, s̄ = s b / V."""
+
+    model_config = ConfigDict(extra="allow")
+    A0: list[list[float]]
+    A1: list[list[float]]
+    A2: list[list[float]]
+    D: list[list[float]]
+    E: list[list[float]]
+    R: list[float]
+    method: str
+    weighting: str
+    semichord: float
+    mach: float
+    design_dynamic_pressure: Num
+    design_velocity: Num
+    n_aero_states: int
+    n_control: int
+    n_gust: int
+    convention: str
+
+
+class Health(_Out):
+    status: Literal["ok"]
+    version: str
+
+
+class Readiness(_Out):
+    status: Literal["ready", "not ready"]
+    checks: dict[str, str]
+
+
+class JobOut(_Out):
+    """A background job; ``result`` only on GET /v1/jobs/{job_id}, never in lists."""
+
+    id: str
+    kind: JobKind
+    status: JobStatus
+    attempt: int
+    max_attempts: int
+    progress_stage: str | None
+    progress_percent: float
+    error: str | None
+    model_id: str | None
+    result: dict[str, Any] | None = None
+    created_at: datetime
+    started_at: datetime | None
+    finished_at: datetime | None
+
+
+class ModelOut(_Out):
+    id: str
+    name: str | None
+    structure_id: str | None
+    modal_basis_id: str | None = None
+    status: ModelStatus
+    build_version: int
+    definition: dict[str, Any]
+    summary: dict[str, Any] | None
+    error: str | None
+    job: JobOut | None = None
+    created_at: datetime
+
+
+class ModelPage(Page[ModelOut]):
+    pass
+
+
+class JobPage(Page[JobOut]):
+    pass

@@ -1,0 +1,222 @@
+"""Every answer of the live service matches the schema the live /openapi.json declares for it.
+
+Each operation is driven through the HTTP layer on a tenant seeded with the
+bundled example (app.examples.seed): its documented request examples in every
+output format, an unknown identifier (404), a wrong key (401) and an invalid
+input (422).  Each answer's body is validated with a JSON Schema validator
+against the schema declared for its status and media type; files (CSV, SVG,
+PNG, .npz) are checked for their signature.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+from typing import Any
+
+import jsonschema_rs
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from app.examples.bundled import example_aero, example_wing
+from app.examples.seed import example_modal_basis, seed_example, spring_pattern
+from worker.loop import run_once
+
+pytestmark = pytest.mark.parametrize("db_url", ["sqlite"], indirect=True)
+
+METHODS = ("get", "post", "put", "patch", "delete")
+PROBLEM = "application/problem+json"
+SIGNATURES = {"image/png": b"\x89PNG", "application/x-npz": b"PK", "image/svg+xml": b"<?xml"}
+PATH_KINDS = {"structure_id": "structure", "aero_id": "aero", "matrix_id": "matrix", "basis_id": "modal_basis",
+              "model_id": "model", "job_id": "sweep_job"}
+CONTROL_PATHS = ("/frequency-response", "/time-response")
+
+
+def _operations(doc: dict[str, Any]):  # noqa: ANN202
+    for path, item in doc["paths"].items():
+        for method, op in item.items():
+            if method in METHODS:
+                yield method.upper(), path, op
+
+
+def _resolve(doc: dict[str, Any], schema: dict[str, Any]) -> dict[str, Any]:
+    while "$ref" in schema:
+        schema = doc["components"]["schemas"][schema["$ref"].rsplit("/", 1)[1]]
+    return schema
+
+
+def test_no_declared_success_schema_is_empty_and_errors_are_problems(client) -> None:  # noqa: ANN001
+    doc = client.get("/openapi.json").json()
+    empty, missing, generated = [], [], [n for n in doc["components"]["schemas"] if n.startswith("Body_")]
+    for method, path, op in _operations(doc):
+        name = f"{method} {path}"
+        for code, r in op["responses"].items():
+            if not code.startswith("2"):
+                continue
+            assert r.get("content"), (name, code)
+            for media_type, media in r["content"].items():
+                schema = _resolve(doc, media.get("schema") or {})
+                if not schema or (schema.get("type") == "object" and not schema.get("properties")
+                                  and media_type == "application/json"):
+                    empty.append(f"{name} {code} {media_type}")
+        wanted = []
+        if op.get("security"):
+            wanted += ["401", "429", "503"]
+        if op.get("parameters") or "requestBody" in op:
+            wanted.append("422")
+        if "requestBody" in op:
+            wanted.append("413")
+        if "{" in path:
+            wanted.append("404")
+        for code in wanted:
+            media = op["responses"].get(code, {}).get("content", {}).get(PROBLEM)
+            if media is None or media.get("schema") != {"$ref": "#/components/schemas/Problem"}:
+                missing.append(f"{name} {code}")
+    assert not empty, empty
+    assert not missing, missing
+    assert not generated, generated
+
+
+def _npz(**arrays) -> bytes:  # noqa: ANN003
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    return buf.getvalue()
+
+
+def _sparse(A) -> bytes:  # noqa: ANN001
+    buf = io.BytesIO()
+    sp.save_npz(buf, sp.csr_matrix(A))
+    return buf.getvalue()
+
+
+def _files(wing) -> dict[tuple[str, str], bytes]:  # noqa: ANN001
+    """Upload parts the multipart examples name, made from the bundled example (with fresh content)."""
+    aero = example_aero(wing)
+    return {
+        ("/v1/structures", "mass"): _sparse(wing.M * 2.0),
+        ("/v1/structures", "stiffness"): _sparse(wing.K * 2.0),
+        ("/v1/structures", "labels"): json.dumps([list(map(int, x)) for x in wing.dof_labels]).encode(),
+        ("/v1/matrices", "file"): _sparse(spring_pattern(wing) * 2.0),
+        ("/v1/aero", "file"): _npz(Q=aero["Q"] * 2.0, k=aero["k"]),
+        ("/v1/modal-bases", "file"): _npz(**{k: (v * 2.0 if k == "phi_f" else v)
+                                             for k, v in example_modal_basis(wing).items()}),
+    }
+
+
+class Checker:
+    """Validates answers against the live document and records which (operation, status, media) ran."""
+
+    def __init__(self, doc: dict[str, Any]) -> None:
+        self.doc = doc
+        self.failures: list[str] = []
+        self.seen: set[tuple[str, str, str]] = set()
+
+    def check(self, name: str, op: dict[str, Any], r) -> None:  # noqa: ANN001
+        code = str(r.status_code)
+        media_type = r.headers.get("content-type", "").split(";")[0]
+        declared = op["responses"].get(code)
+        if declared is None:
+            self.failures.append(f"{name}: status {code} is not documented ({r.text[:200]})")
+            return
+        media = declared.get("content", {}).get(media_type)
+        if media is None:
+            self.failures.append(f"{name}: {code} {media_type} not documented ({list(declared.get('content', {}))})")
+            return
+        self.seen.add((name, code, media_type))
+        if media_type in ("application/json", PROBLEM):
+            validator = jsonschema_rs.validator_for({**media["schema"], "components": self.doc["components"]})
+            errors = [str(e).split("\n")[0] for e in validator.iter_errors(r.json())]
+            if errors:
+                self.failures.append(f"{name} {code}: {errors[:3]}")
+        elif media_type in SIGNATURES:
+            if not r.content.startswith(SIGNATURES[media_type]):
+                self.failures.append(f"{name}: {media_type} body starts {r.content[:8]!r}")
+        elif media_type == "text/csv":
+            if "," not in r.text.splitlines()[0]:
+                self.failures.append(f"{name}: CSV without a header row")
+
+
+def _formats(doc: dict[str, Any], op: dict[str, Any]) -> tuple[str | None, list[str]]:
+    """('query' | 'body', the format values) of an operation's output-format switch."""
+    for p in op.get("parameters", []):
+        if p["name"] == "format" and p["in"] == "query":
+            pattern = p["schema"].get("pattern", "")
+            return "query", pattern.strip("^$()").split("|")
+    body = op.get("requestBody", {}).get("content", {}).get("application/json")
+    if body is not None:
+        fmt = _resolve(doc, body["schema"]).get("properties", {}).get("format")
+        if fmt is not None:
+            return "body", list(_resolve(doc, fmt).get("enum", []))
+    return None, []
+
+
+def test_every_answer_validates_against_its_declared_schema(client, ctx, tenant) -> None:  # noqa: ANN001
+    tid, _key = tenant
+    ids = seed_example(ctx, tid, "acme")
+    while run_once(ctx) is not None:
+        pass
+    from app.api import openapi_examples as ox
+
+    placeholders = {ox.EXAMPLE_IDS[k]: ids[k] for k in ox.EXAMPLE_IDS if k in ids}
+
+    def sub(obj: Any) -> Any:
+        text = json.dumps(obj)
+        for old, new in placeholders.items():
+            text = text.replace(old, new)
+        return json.loads(text)
+
+    files = _files(example_wing())
+    doc = client.get("/openapi.json").json()
+    checker = Checker(doc)
+    for method, path, op in _operations(doc):
+        name = f"{method} {path}"
+        control = path.endswith(CONTROL_PATHS)
+        url = path
+        for pname, kind in PATH_KINDS.items():
+            url = url.replace("{" + pname + "}", ids["control_model" if control and kind == "model" else kind])
+        body = op.get("requestBody", {}).get("content", {})
+        requests: list[dict[str, Any]] = []
+        if "application/json" in body:
+            requests = [{"json": sub(e["value"])} for e in body["application/json"].get("examples", {}).values()]
+        elif "multipart/form-data" in body:
+            media = body["multipart/form-data"]
+            props = _resolve(doc, media["schema"])["properties"]
+            form, parts = {}, {}
+            for fname, value in sub(media["example"]).items():
+                if any(p.get("format") == "binary" for p in [props[fname], *props[fname].get("anyOf", [])]):
+                    parts[fname] = (value, files[(path, fname)])
+                else:
+                    form[fname] = value
+            requests = [{"files": parts, "data": form}]
+        else:
+            requests = [{}]
+        if "200" in op["responses"] and any(c.startswith("2") and c != "200" for c in op["responses"]):
+            requests.append(requests[0])  # created, then found again (200)
+        where, formats = _formats(doc, op)
+        for fmt in formats:
+            if where == "query":
+                requests.append({"params": {"format": fmt}})
+            elif requests and "json" in requests[0]:
+                requests.append({"json": {**requests[0]["json"], "format": fmt}})
+        for kwargs in requests:
+            checker.check(name, op, client.request(method, url, **kwargs))
+        # The documented errors: a wrong key, an unknown identifier, an invalid input.
+        if op.get("security"):
+            checker.check(name, op, client.request(method, url, headers={"X-API-Key": "fx_never_issued"}, **requests[0]))
+        if "{" in path:
+            unknown = path
+            for pname in PATH_KINDS:
+                unknown = unknown.replace("{" + pname + "}", "xx_unknown")
+            checker.check(name, op, client.request(method, unknown, **requests[0]))
+        if "application/json" in body:
+            checker.check(name, op, client.request(method, url, json={"no_such_field": 1}))
+        elif op.get("parameters") and any(p["in"] == "query" for p in op["parameters"]):
+            q = next(p for p in op["parameters"] if p["in"] == "query")
+            checker.check(name, op, client.request(method, url, params={q["name"]: "-1" if q["name"] != "format" else "x"}))
+    assert not checker.failures, "\n".join(checker.failures)
+    # Every declared success media type was answered and checked at least once.
+    declared = {(f"{m} {p}", c, t) for m, p, op in _operations(doc) for c, r in op["responses"].items()
+                if c.startswith("2") for t in r.get("content", {})}
+    assert not declared - checker.seen, sorted(declared - checker.seen)
+    assert {c for _, c, _ in checker.seen} >= {"200", "201", "202", "401", "404", "422"}
