@@ -9,9 +9,8 @@ import subprocess
 import sys
 import time
 
+from app.examples.seed import LOCAL_TENANT
 from app.settings import Settings, get_settings
-
-LOCAL_TENANT = "local"
 
 
 def _ctx(settings: Settings):  # noqa: ANN202

@@ -108,3 +108,41 @@ def embedded_server(data_dir, timeout: float = 120.0):  # noqa: ANN001, ANN201
         except subprocess.TimeoutExpired:
             os.killpg(proc.pid, signal.SIGKILL)
         log.close()
+
+
+def example_upload_files(scale: float = 1.0) -> dict[tuple[str, str], bytes]:
+    """The file parts the multipart OpenAPI examples name, by (path, field), made from the bundled example.
+
+    ``scale`` 1 gives the content a seeded server already holds (uploads answer 200,
+    deduplicated); another value gives new content (201).
+    """
+    import json
+
+    from app.examples.bundled import example_aero
+    from app.examples.seed import example_modal_basis, spring_pattern
+
+    def arrays(**a) -> bytes:  # noqa: ANN003
+        buf = io.BytesIO()
+        np.savez(buf, **a)
+        return buf.getvalue()
+
+    wing = example_wing()
+    aero = example_aero(wing)
+    basis = example_modal_basis(wing)
+    return {
+        ("/v1/structures", "mass"): npz_bytes(wing.M * scale),
+        ("/v1/structures", "stiffness"): npz_bytes(wing.K * scale),
+        ("/v1/structures", "labels"): json.dumps([list(map(int, x)) for x in wing.dof_labels]).encode(),
+        ("/v1/matrices", "file"): npz_bytes(spring_pattern(wing) * scale),
+        ("/v1/aero", "file"): arrays(Q=aero["Q"] * scale, k=aero["k"]),
+        ("/v1/modal-bases", "file"): arrays(**{**basis, "phi_f": basis["phi_f"] * scale}),
+    }
+
+
+def seed_local(ctx):  # noqa: ANN001, ANN201
+    """What ``./scripts/serve`` does to a fresh data directory: the local tenant, its key, the seeded example."""
+    from app.cli import load_example, local_key
+
+    tid, key = local_key(ctx)
+    load_example(ctx, tid, run_jobs=True)
+    return tid, key

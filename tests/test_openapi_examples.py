@@ -1,31 +1,23 @@
 """The OpenAPI examples: present for every operation, accepted by the service, shaped like its answers.
 
-Every request example is sent to a live service holding the bundled example
-model (app.examples.bundled) with the example identifiers replaced by real
-ones; the service is the reference for the success examples (top-level keys
-always, and the numbers of the query endpoints' examples).
+Every request example is sent verbatim to a service seeded as a fresh
+``./scripts/serve`` seeds its data directory (the local tenant and the bundled
+example, app.examples.seed): the example identifiers are the seeded objects.
+The service is the reference for the success examples (top-level keys always,
+and the numbers of the query endpoints' examples).
 """
 
 from __future__ import annotations
 
-import io
 import json
 import math
 from typing import Any
 
-import numpy as np
 import pytest
-import scipy.linalg as sla
-import scipy.sparse as sp
 
 from app.api import openapi_examples as ox
-from app.examples.bundled import example_aero, example_definition, example_wing
-from app.examples.wing_control import wing_control_gaf
-from app.schemas.models import ModelCreate
-from app.services.aero import store_aero
-from app.services.models import create_model
-from app.services.structures import store_structure
-from worker.loop import run_once
+from app.examples.bundled import example_control_definition, example_definition, example_wing
+from tests.helpers import example_upload_files, seed_local
 
 # The examples document the HTTP layer, which is the same on every database.
 pytestmark = pytest.mark.parametrize("db_url", ["sqlite"], indirect=True)
@@ -106,7 +98,8 @@ def test_every_operation_has_request_success_and_problem_examples(client) -> Non
                 ex = media["example"]
                 if media_type == ox.PROBLEM:
                     assert ex["status"] == int(code) and ex["title"] and ex["detail"], (name, code)
-                    assert ex["type"].startswith(ox.PROBLEM_BASE) and ex["instance"] == ox.example_path(path, method), name
+                    where = ox.unknown_path(path, method) if code == "404" else ox.example_path(path, method)
+                    assert ex["type"].startswith(ox.PROBLEM_BASE) and ex["instance"] == where, name
         if "422" in errors:
             assert list(errors["422"]["content"]) == [ox.PROBLEM], name
         if op.get("security"):
@@ -132,40 +125,6 @@ def test_docs_render_with_the_api_key_scheme(client) -> None:  # noqa: ANN001
 
 
 # --- the live service -------------------------------------------------------------------------
-
-
-def _npz_sparse(A) -> bytes:  # noqa: ANN001
-    buf = io.BytesIO()
-    sp.save_npz(buf, sp.csr_matrix(A))
-    return buf.getvalue()
-
-
-def _npz(**arrays) -> bytes:  # noqa: ANN003
-    buf = io.BytesIO()
-    np.savez(buf, **arrays)
-    return buf.getvalue()
-
-
-def _upload_files(wing) -> dict[tuple[str, str], bytes]:  # noqa: ANN001
-    """The files each multipart example names, made from the bundled example."""
-    ex = example_aero(wing)
-    e = np.zeros(wing.n_dof)
-    wing_end, store_end = wing.spring_dofs
-    e[wing_end], e[store_end] = 1.0, -1.0
-    # FM modes computed outside the service (dense eigh), given at both spring ends and the tip.
-    Mf = wing.fictitious_mass(2.0 * wing.properties["store_inertia"]).toarray()
-    lam, phi = sla.eigh(wing.K.toarray(), wing.M.toarray() + Mf)
-    rows = [wing_end, store_end, int(wing.node_dofs[-1, 0])]
-    basis = {"omega_f": np.sqrt(lam[:14]), "GM_f": np.ones(14), "phi_f": phi[rows, :14], "Mf": Mf[np.ix_(rows, rows)],
-             "labels": np.asarray([wing.dof_labels[r] for r in rows], dtype=np.int64)}
-    return {
-        ("/v1/structures", "mass"): _npz_sparse(wing.M),
-        ("/v1/structures", "stiffness"): _npz_sparse(wing.K),
-        ("/v1/structures", "labels"): json.dumps([list(map(int, x)) for x in wing.dof_labels]).encode(),
-        ("/v1/matrices", "file"): _npz_sparse(np.outer(e, e)),
-        ("/v1/aero", "file"): _npz(Q=ex["Q"], k=ex["k"]),
-        ("/v1/modal-bases", "file"): _npz(**basis),
-    }
 
 
 def _component(schema: dict[str, Any], ref: dict[str, Any]) -> dict[str, Any]:
@@ -217,54 +176,30 @@ def _close(example: Any, real: Any, where: str, out: list[str]) -> None:
             out.append(f"{where}: example {example!r} but service {real!r}")
 
 
-def test_examples_are_accepted_and_match_the_service(client, ctx, tenant) -> None:  # noqa: ANN001
-    tid, _key = tenant
-    wing = example_wing()
-    st = store_structure(ctx, tid, wing.K, wing.M, labels=np.asarray(wing.dof_labels), units=ox.UNITS,
-                         name="wing + tip store").row
-    aero = example_aero(wing)
-    ae, _ = store_aero(ctx, tid, **aero)
-    # The same table with the flap's control column (app.examples.wing_control), for the control queries.
-    Q_c = wing_control_gaf(wing, aero["k"])
-    ae_c, _ = store_aero(ctx, tid, **{**aero, "Q": np.concatenate([aero["Q"], Q_c], axis=2), "n_control": 1,
-                                      "name": "example: strip theory with a trailing-edge flap"})
-    real_ids = {ox.STRUCTURE_ID: st.id, ox.AERO_ID: ae.id, ox.CONTROL_AERO_ID: ae_c.id}
-
-    def sub(obj: Any) -> Any:
-        text = json.dumps(obj)
-        for placeholder, real in real_ids.items():
-            text = text.replace(placeholder, real)
-        return json.loads(text)
-
-    # The documented definitions are the bundled example, and they build.
+def test_examples_are_accepted_and_match_the_service(client, ctx) -> None:  # noqa: ANN001
+    _tid, key = seed_local(ctx)
+    client.headers["X-API-Key"] = key
+    ids = ox.EXAMPLE_IDS
+    # The documented definitions are the bundled example's.
     definitions = ox.EXAMPLES[("POST", "/v1/models")].request
-    bundled = sub(definitions["bundled_wing_store"]["value"])
-    assert bundled == example_definition(st.id, wing, ae.id)
-    model, job, _ = create_model(ctx, tid, ModelCreate(**bundled))
-    assert run_once(ctx) == "succeeded"
-    control_model, _, _ = create_model(ctx, tid, ModelCreate(**sub(definitions["flap_control"]["value"])))
-    assert run_once(ctx) == "succeeded"
-    real_ids.update({ox.MODEL_ID: model.id, ox.BUILD_JOB_ID: job.id, ox.CONTROL_MODEL_ID: control_model.id})
-    files = _upload_files(wing)
+    wing = example_wing()
+    assert definitions["bundled_wing_store"]["value"] == example_definition(ids["structure"], wing, ids["aero"])
+    assert definitions["flap_control"]["value"] == example_control_definition(ids["structure"], wing, ids["control_aero"])
+    files = example_upload_files()
 
     schema = client.app.openapi()
     failures: list[str] = []
     ops = sorted(_operations(schema), key=_phase)
-    ran_jobs = False
     for method, path, op in ops:
         name = f"{method} {path}"
-        if _phase((method, path, op)) == 2 and not ran_jobs:
-            while run_once(ctx) is not None:  # the sweep job, whose result /download serves
-                pass
-            ran_jobs = True
-        url = sub(ox.example_path(path, method))
+        url = ox.example_path(path, method)
         body = op.get("requestBody", {}).get("content", {})
         requests: list[tuple[str, dict[str, Any]]] = []
         if (method, path) not in ox.EXAMPLES:
             failures.append(f"{name}: no examples in app.api.openapi_examples.EXAMPLES")
             continue
         if "application/json" in body:
-            requests = [(k, {"json": sub(e["value"])}) for k, e in body["application/json"]["examples"].items()]
+            requests = [(k, {"json": e["value"]}) for k, e in body["application/json"]["examples"].items()]
         elif "multipart/form-data" in body:
             media = body["multipart/form-data"]
             props = _form_properties(schema, media)
@@ -291,7 +226,7 @@ def test_examples_are_accepted_and_match_the_service(client, ctx, tenant) -> Non
             if media_type not in content:
                 failures.append(f"{name} [{label}]: {media_type} not documented for {r.status_code} ({list(content)})")
                 continue
-            example = sub(content[media_type].get("example"))
+            example = content[media_type].get("example")
             if media_type == "text/csv" and example is not None:
                 if r.text.splitlines()[0] != example.splitlines()[0]:
                     failures.append(f"{name} [{label}]: CSV header {r.text.splitlines()[0]!r} vs example")
@@ -301,8 +236,6 @@ def test_examples_are_accepted_and_match_the_service(client, ctx, tenant) -> Non
             if set(example) != set(real):
                 failures.append(f"{name}: example keys differ from the service's: "
                                 f"missing {sorted(set(real) - set(example))}, extra {sorted(set(example) - set(real))}")
-            if isinstance(real, dict) and isinstance(real.get("id"), str) and isinstance(example.get("id"), str):
-                real_ids.setdefault(example["id"], real["id"])
             if (method, path) in VALUE_CHECKED:
                 _close(example, real, name, failures)
     # The generic error examples are the service's own answers to an unknown id and to a wrong key.
@@ -310,17 +243,13 @@ def test_examples_are_accepted_and_match_the_service(client, ctx, tenant) -> Non
         body = op.get("requestBody", {}).get("content", {})
         kwargs = {}
         if "application/json" in body and (method, path) in ox.EXAMPLES:
-            kwargs["json"] = sub(next(iter(body["application/json"]["examples"].values()))["value"])
-        unknown_ids = ox.example_path(path, method)  # the example ids, not created in this tenant
-        checks = [("404", {})] if "{" in path else []
+            kwargs["json"] = next(iter(body["application/json"]["examples"].values()))["value"]
+        checks = [("404", ox.unknown_path(path, method), {})] if "{" in path else []
         if op.get("security"):
-            checks.append(("401", {"headers": {"X-API-Key": "fx_revoked_or_never_issued"}}))
-        for code, extra in checks:
-            r = client.request(method, unknown_ids, **kwargs, **extra)
+            checks.append(("401", ox.example_path(path, method), {"headers": {"X-API-Key": "fx_revoked_or_never_issued"}}))
+        for code, url, extra in checks:
+            r = client.request(method, url, **kwargs, **extra)
             documented = op["responses"][code]["content"][ox.PROBLEM]["example"]
             if r.status_code != int(code) or r.json() != documented:
                 failures.append(f"{method} {path}: the {code} example differs from the answer {r.status_code} {r.text[:300]}")
     assert not failures, "\n".join(failures)
-    # Every example identifier was created on the way, so every path above was a real resource.
-    unused = set(ox.EXAMPLE_IDS.values()) - set(real_ids)
-    assert not unused, unused

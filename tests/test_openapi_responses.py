@@ -1,7 +1,7 @@
 """Every answer of the live service matches the schema the live /openapi.json declares for it.
 
 Each operation is driven through the HTTP layer on a tenant seeded with the
-bundled example (app.examples.seed): its documented request examples in every
+bundled example as ``./scripts/serve`` seeds it (app.examples.seed): its documented request examples in every
 output format, an unknown identifier (404), a wrong key (401) and an invalid
 input (422).  Each answer's body is validated with a JSON Schema validator
 against the schema declared for its status and media type; files (CSV, SVG,
@@ -10,18 +10,14 @@ PNG, .npz) are checked for their signature.
 
 from __future__ import annotations
 
-import io
 import json
 from typing import Any
 
 import jsonschema_rs
-import numpy as np
 import pytest
-import scipy.sparse as sp
 
-from app.examples.bundled import example_aero, example_wing
-from app.examples.seed import example_modal_basis, seed_example, spring_pattern
-from worker.loop import run_once
+from app.schemas.examples import EXAMPLE_IDS
+from tests.helpers import example_upload_files, seed_local
 
 pytestmark = pytest.mark.parametrize("db_url", ["sqlite"], indirect=True)
 
@@ -78,32 +74,6 @@ def test_no_declared_success_schema_is_empty_and_errors_are_problems(client) -> 
     assert not generated, generated
 
 
-def _npz(**arrays) -> bytes:  # noqa: ANN003
-    buf = io.BytesIO()
-    np.savez(buf, **arrays)
-    return buf.getvalue()
-
-
-def _sparse(A) -> bytes:  # noqa: ANN001
-    buf = io.BytesIO()
-    sp.save_npz(buf, sp.csr_matrix(A))
-    return buf.getvalue()
-
-
-def _files(wing) -> dict[tuple[str, str], bytes]:  # noqa: ANN001
-    """Upload parts the multipart examples name, made from the bundled example (with fresh content)."""
-    aero = example_aero(wing)
-    return {
-        ("/v1/structures", "mass"): _sparse(wing.M * 2.0),
-        ("/v1/structures", "stiffness"): _sparse(wing.K * 2.0),
-        ("/v1/structures", "labels"): json.dumps([list(map(int, x)) for x in wing.dof_labels]).encode(),
-        ("/v1/matrices", "file"): _sparse(spring_pattern(wing) * 2.0),
-        ("/v1/aero", "file"): _npz(Q=aero["Q"] * 2.0, k=aero["k"]),
-        ("/v1/modal-bases", "file"): _npz(**{k: (v * 2.0 if k == "phi_f" else v)
-                                             for k, v in example_modal_basis(wing).items()}),
-    }
-
-
 class Checker:
     """Validates answers against the live document and records which (operation, status, media) ran."""
 
@@ -151,22 +121,11 @@ def _formats(doc: dict[str, Any], op: dict[str, Any]) -> tuple[str | None, list[
     return None, []
 
 
-def test_every_answer_validates_against_its_declared_schema(client, ctx, tenant) -> None:  # noqa: ANN001
-    tid, _key = tenant
-    ids = seed_example(ctx, tid, "acme")
-    while run_once(ctx) is not None:
-        pass
-    from app.api import openapi_examples as ox
-
-    placeholders = {ox.EXAMPLE_IDS[k]: ids[k] for k in ox.EXAMPLE_IDS if k in ids}
-
-    def sub(obj: Any) -> Any:
-        text = json.dumps(obj)
-        for old, new in placeholders.items():
-            text = text.replace(old, new)
-        return json.loads(text)
-
-    files = _files(example_wing())
+def test_every_answer_validates_against_its_declared_schema(client, ctx) -> None:  # noqa: ANN001
+    _tid, key = seed_local(ctx)
+    client.headers["X-API-Key"] = key
+    ids = EXAMPLE_IDS
+    files = example_upload_files(scale=2.0)
     doc = client.get("/openapi.json").json()
     checker = Checker(doc)
     for method, path, op in _operations(doc):
@@ -178,12 +137,12 @@ def test_every_answer_validates_against_its_declared_schema(client, ctx, tenant)
         body = op.get("requestBody", {}).get("content", {})
         requests: list[dict[str, Any]] = []
         if "application/json" in body:
-            requests = [{"json": sub(e["value"])} for e in body["application/json"].get("examples", {}).values()]
+            requests = [{"json": e["value"]} for e in body["application/json"].get("examples", {}).values()]
         elif "multipart/form-data" in body:
             media = body["multipart/form-data"]
             props = _resolve(doc, media["schema"])["properties"]
             form, parts = {}, {}
-            for fname, value in sub(media["example"]).items():
+            for fname, value in media["example"].items():
                 if any(p.get("format") == "binary" for p in [props[fname], *props[fname].get("anyOf", [])]):
                     parts[fname] = (value, files[(path, fname)])
                 else:

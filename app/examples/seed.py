@@ -28,6 +28,8 @@ from app.examples.bundled import (
 )
 from app.examples.wing import WingStoreModel
 
+LOCAL_TENANT = "local"
+"""The tenant ``./scripts/serve`` creates and seeds; the documentation's identifiers are its objects."""
 MATRIX_NAME = "dK per unit k_theta, grid 124 to 900 (R2)"
 MODAL_BASIS_NAME = "wing FM modes at the spring ends and the tip"
 SWEEP_PARAMS: dict[str, Any] = {
