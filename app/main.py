@@ -8,6 +8,7 @@ import hmac
 
 from fastapi import FastAPI, Request
 from fastapi.responses import JSONResponse, Response
+from fastapi_offline import FastAPIOffline
 from sqlalchemy import text
 
 from app import __version__
@@ -59,7 +60,10 @@ def create_app(settings: Settings | None = None, ctx: Context | None = None) -> 
             app.state.ctx.close()
 
     owns_ctx = ctx is None
-    app = FastAPI(
+    # Swagger UI and ReDoc come from the fastapi-offline package, served by this process
+    # under /docs-assets: /docs works without internet access.
+    app = FastAPIOffline(
+        static_url="/docs-assets",
         title="Fictus",
         version=__version__,
         description=DESCRIPTION,

@@ -9,6 +9,7 @@ directory.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 from pathlib import Path
@@ -45,8 +46,9 @@ def server(tmp_path):  # noqa: ANN001, ANN201
         yield base, key, model
 
 
-@pytest.fixture
-def browser(tmp_path, monkeypatch):  # noqa: ANN001, ANN201
+@contextlib.contextmanager
+def chrome_driver(tmp_path: Path, monkeypatch, extra_flags: tuple[str, ...] = ()):  # noqa: ANN001, ANN201
+    """A headless Chromium driven by Selenium, with its profile under ``tmp_path``."""
     chrome = _chromium()
     if chrome is None:
         pytest.skip("no chromium binary found (apt-get install -y chromium chromium-driver, or set CHROME_BIN)")
@@ -59,7 +61,7 @@ def browser(tmp_path, monkeypatch):  # noqa: ANN001, ANN201
     monkeypatch.setenv("SE_OFFLINE", "true")
     opts = webdriver.ChromeOptions()
     opts.binary_location = chrome
-    for flag in CHROME_FLAGS:
+    for flag in (*CHROME_FLAGS, *extra_flags):
         opts.add_argument(flag)
     profile = tmp_path / "chrome-profile"
     profile.mkdir()
@@ -72,6 +74,12 @@ def browser(tmp_path, monkeypatch):  # noqa: ANN001, ANN201
         yield drv
     finally:
         drv.quit()
+
+
+@pytest.fixture
+def browser(tmp_path, monkeypatch):  # noqa: ANN001, ANN201
+    with chrome_driver(tmp_path, monkeypatch) as drv:
+        yield drv
 
 
 def _screenshot(drv, path: Path) -> None:  # noqa: ANN001
