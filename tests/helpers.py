@@ -141,7 +141,7 @@ def example_upload_files(scale: float = 1.0) -> dict[tuple[str, str], bytes]:
 
 def seed_local(ctx):  # noqa: ANN001, ANN201
     """What ``./scripts/serve`` does to a fresh data directory: the local tenant, its key, the seeded example."""
-    from app.cli import load_example, local_key
+    from app.cli.admin import load_example, local_key
 
     tid, key = local_key(ctx)
     load_example(ctx, tid, run_jobs=True)

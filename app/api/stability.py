@@ -8,7 +8,6 @@ from typing import Annotated, Any
 import numpy as np
 import orjson
 from fastapi import APIRouter, Depends, Header, Query, Response
-from fastapi.responses import JSONResponse
 
 from app.api.deps import get_ctx, get_principal
 from app.api.models import enqueue_once
@@ -156,7 +155,7 @@ def monte_carlo_job(
 
 
 @router.get("/jobs/{job_id}/download",
-            summary="A sweep job's result as JSON, CSV, SVG or PNG; a Monte-Carlo job's summary (JSON) or samples (CSV)",
+            summary="A sweep job's result as JSON, CSV, SVG or PNG; a Monte-Carlo job's samples as CSV",
             responses=content(SweepResult, "text/csv", "image/svg+xml", "image/png"))
 def download(
     job_id: str,
@@ -178,10 +177,9 @@ def download(
     if kind == "monte_carlo":
         from app.services.sweep_jobs import monte_carlo_csv
 
-        if format == "json":
-            return JSONResponse(result)
         if format != "csv":
-            raise InvalidInput("a Monte-Carlo job's samples download as csv (or its summary as json)", field="format")
+            raise InvalidInput("a Monte-Carlo job's samples download as format=csv; its summary is the job's "
+                               "result (GET /v1/jobs/{job_id})", field="format")
         return Response(_heavy(ctx, lambda: monte_carlo_csv(result, ctx.blobs.get_arrays(sha))), media_type=MEDIA["csv"])
     return _render_sweep(result, format)
 
