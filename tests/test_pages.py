@@ -170,9 +170,9 @@ def test_aero_page_plots_and_flutter_query(client, ctx):  # noqa: ANN001
     page = client.get(f"/models/{mid}")
     assert page.status_code == 200
     doc = _Doc(page.text)
-    assert [a.get("data-plot") for t, a in doc.attrs if t == "svg"] == ["freq", "rl", "flutter"], [
+    assert [a.get("data-plot") for t, a in doc.attrs if t == "svg"] == ["freq", "rl", "vg", "flutter"], [
         v["text"] for k, v in doc.ids.items() if k == "plots"]
-    assert "rl-branch-1" in doc.ids and "flutter-q_F" in doc.ids
+    assert "rl-branch-1" in doc.ids and "flutter-q_F" in doc.ids and "vg-damping-1" in doc.ids
     ids = [a["id"] for _t, a in doc.attrs if "id" in a]
     assert len(ids) == len(set(ids)), "ids of the inlined plots must not collide"
     aero = client.get(f"/v1/models/{mid}").json()["summary"]["aero"]
@@ -333,3 +333,59 @@ def test_list_error_and_login_pages_escape_user_text(client, ctx):  # noqa: ANN0
         d = _Doc(r.text)
         assert "script" not in d.tags
         assert [a["value"] for t, a in d.attrs if t == "input" and a.get("name") == "next"] == [target]
+
+
+def test_model_page_shows_divergence_where_the_service_finds_it(client, ctx):  # noqa: ANN001
+    """Above k_theta ~ 35 the example has no flutter in the page's default range but diverges at q ~ 4040:
+    the page must draw and state the divergence, on the structural branch whose static stiffness vanishes."""
+    from app.services import pages
+    from app.services.queries import load_reduced
+    from app.services.tenants import authenticate
+
+    _wing, _defn, mid = _build(client, ctx, aero=True)
+    assert run_once(ctx) == "succeeded"
+    tid = authenticate(ctx, client.headers["X-API-Key"]).tenant_id
+    flight = pages._default_flight(load_reduced(ctx, tid, mid))
+    k = 100.0
+    api = client.post(f"/v1/models/{mid}/flutter", json={"variation": {"k_theta": k}, "flight": flight}).json()
+    assert api["flutter"] is None and api["divergence"] is not None, api["crossings"]
+    q_D = api["divergence"]["dynamic_pressure"]
+    assert api["divergence"]["branch"]["kind"] == "structural" and api["divergence"]["branch"]["mode"] >= 1
+
+    page = client.get(f"/models/{mid}")
+    doc = _Doc(page.text)
+    assert "flutter-q_D" in doc.ids and "divergence-note" in doc.ids          # drawn beside q_F
+    assert "rl-divergence-1" in doc.ids and "vg-divergence-1-damping" in doc.ids
+    assert "no flutter in range" not in page.text                           # the old, wrong claim
+
+    form = {"k_theta": repr(k), "run": "1", "flight:condition": "nonmatched",
+            "flight:velocity": repr(flight["velocity"]), "flight:q_min": "0",
+            "flight:q_max": repr(flight["q_range"][1])}
+    r = client.get(f"/models/{mid}", params=form)
+    d = _Doc(r.text)
+    assert "q-flutter" not in d.ids and float(d.ids["q-divergence"]["data-value"]) == q_D
+    assert d.ids["divergence-mode"]["text"] == f"mode {api['divergence']['branch']['mode']}"
+    assert "No flutter or divergence" not in r.text
+    rows = [row for row in d.tables["query-flutter"] if row[0]["tag"] == "td"]
+    assert [(row[0]["text"], row[6]["text"].strip()) for row in rows] == [
+        ("divergence", f"structural {api['divergence']['branch']['mode']}")]
+    # Independent of the search: at q_D the Eq. 14 system matrix has a root at s = 0 (to 1e-6 of its
+    # spectral radius; q_rtol is 1e-6).
+    A = np.array(client.post(f"/v1/models/{mid}/state-space",
+                             json={"variation": {"k_theta": k}, "dynamic_pressure": q_D,
+                                   "velocity": flight["velocity"]}).json()["A"])
+    lam, vec = np.linalg.eig(A)
+    i0 = int(np.argmin(np.abs(lam)))
+    assert abs(lam[i0]) < 1e-6 * np.max(np.abs(lam))
+    # ...and the named mode is the one that divergence statically deforms: the s = 0 eigenvector's
+    # modal part projects mostly on that undamped mode of the actual case (Eq. 23 order).
+    from app.services import stability as stab
+
+    entry = load_reduced(ctx, tid, mid)
+    vals = entry.basic[None, :].copy()
+    vals[0, 0] = k
+    GM, _GB, GK = (np.asarray(m[0]) for m in stab._matrices(entry, vals, "GB_ba"))
+    n = GM.shape[0]
+    xi = vec[:n, i0]
+    _w, chi = sl.eigh(GK, GM)
+    assert int(np.argmax(np.abs(chi.T @ GM @ xi))) + 1 == api["divergence"]["branch"]["mode"]

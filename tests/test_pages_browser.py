@@ -128,12 +128,13 @@ def test_model_page_in_headless_chromium(server, browser, tmp_path):  # noqa: AN
     assert not drv.find_elements(By.CSS_SELECTOR, "meta[http-equiv=refresh]")
 
     plots = drv.find_elements(By.CSS_SELECTOR, "svg.plot")
-    assert [p.get_attribute("data-plot") for p in plots] == ["freq", "rl", "flutter"]
+    assert [p.get_attribute("data-plot") for p in plots] == ["freq", "rl", "vg", "flutter"]
     for p in plots:
         size = p.size
         assert p.is_displayed() and size["width"] > 300 and size["height"] > 200, (p.get_attribute("data-plot"), size)
     # The data lines themselves are rendered, not just empty frames.
-    for sel in ("#freq-mode-1 path", "#rl-branch-1 path", "#flutter-q_F path"):
+    for sel in ("#freq-mode-1 path", "#rl-branch-1 path", "#vg-damping-1 path", "#flutter-q_F path",
+                "#flutter-q_D path"):
         box = drv.execute_script("const r = document.querySelector(arguments[0]).getBoundingClientRect();"
                                  "return [r.width, r.height];", sel)
         assert max(box) > 20, (sel, box)
@@ -172,6 +173,32 @@ def test_model_page_in_headless_chromium(server, browser, tmp_path):  # noqa: AN
                     json={"variation": {"k_theta": k_dec}, "flight": flight}).json()
     assert float(q_el.get_attribute("data-value")) == fl["flutter"]["dynamic_pressure"]
     assert drv.find_elements(By.CSS_SELECTOR, "#query-flutter tbody tr")
+
+    # A stiff pitch spring: no flutter in the default range, but the service finds divergence there,
+    # and the page shows it (drawn on the root locus and V-g plots and stated in the results).
+    drv.get(f"{base}/models/{model}")
+    wait.until(EC.presence_of_element_located((By.ID, "v-k_theta")))
+    assert drv.find_element(By.ID, "divergence-note").is_displayed()
+    for sel in ("#rl-divergence-1", "#vg-divergence-1-damping"):
+        box = drv.execute_script("const r = document.querySelector(arguments[0]).getBoundingClientRect();"
+                                 "return [r.width, r.height];", sel)
+        assert min(box) > 3, (sel, box)
+    field = drv.find_element(By.ID, "v-k_theta")
+    field.clear()
+    field.send_keys("100.0")
+    drv.find_element(By.ID, "query-submit").click()
+    wait.until(EC.presence_of_element_located((By.ID, "q-divergence")))
+    shown = drv.find_element(By.ID, "q-divergence")
+    assert shown.is_displayed() and not drv.find_elements(By.ID, "q-flutter")
+    velocity = float(drv.find_element(By.ID, "f-velocity").get_attribute("value"))
+    q_max = float(drv.find_element(By.ID, "f-q_max").get_attribute("value"))
+    fl = httpx.post(f"{base}/v1/models/{model}/flutter", headers=h, json={
+        "variation": {"k_theta": 100.0},
+        "flight": {"condition": "nonmatched", "velocity": velocity, "q_range": [0.0, q_max]}}).json()
+    assert fl["flutter"] is None and fl["divergence"] is not None
+    assert float(shown.get_attribute("data-value")) == fl["divergence"]["dynamic_pressure"]
+    assert drv.find_element(By.ID, "divergence-mode").text == f"mode {fl['divergence']['branch']['mode']}"
+    _screenshot(drv, tmp_path / "model-divergence.png")
 
     severe = [e for e in drv.get_log("browser") if e.get("level") == "SEVERE"]
     assert not severe, severe  # e.g. a Content-Security-Policy violation would be logged here

@@ -20,10 +20,11 @@ and is not safe to run from several threads); labels use Unicode (``ζ``,
 
 from __future__ import annotations
 
+import contextlib
 import io
 import math
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import matplotlib as mpl
@@ -50,6 +51,8 @@ MAX_INCHES = 40.0
 # concurrent SVG saves cannot interleave and nothing outside a save sees them.
 _SVG_RC = {"svg.hashsalt": "fictus-plots", "svg.fonttype": "none"}
 _SVG_LOCK = threading.Lock()
+# Figures kept by :func:`capture` in this thread (a stack of lists, one per open capture).
+_CAPTURE = threading.local()
 
 #: tab10, spelled out so that output does not depend on the rcParams cycle.
 COLORS = (
@@ -58,6 +61,8 @@ COLORS = (
 )
 #: Colour of flutter crossings, flagged points and the unstable half-plane.
 ALERT = "#d62728"
+#: Colour of divergence (a real root through s = 0), set apart from flutter.
+DIVERGENCE = "#6a3d9a"
 LINESTYLES = ("-", "--", "-.", ":")
 MARKERS = ("o", "s", "^", "v", "D", "<", ">", "p", "h", "8")
 #: Line width of data series.
@@ -150,7 +155,39 @@ class Output:
                 formatter = axis.get_major_formatter()
                 if isinstance(formatter, ScalarFormatter):
                     formatter.set_useMathText(False)
+        for kept in getattr(_CAPTURE, "stack", ()):
+            kept.append(fig)
         return render(fig, self.fmt, title=self.title)
+
+
+@contextlib.contextmanager
+def capture() -> Iterator[list[Figure]]:
+    """Keep every figure encoded in this thread inside the ``with`` block, in drawing order.
+
+    The plot functions return encoded bytes; this gives tests (and callers
+    that post-process) the :class:`~matplotlib.figure.Figure` objects
+    themselves -- axis labels, scales, artists by ``get_gid()`` -- without
+    reading pixels.  Figures encoded in other threads are not kept.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from app.plots import bode_plot
+    >>> with capture() as figs:
+    ...     _ = bode_plot(np.logspace(-1, 2, 31), 1.0 / (1.0 + 1j * np.logspace(-1, 2, 31)))
+    >>> figs[0].axes[0].get_xscale()
+    'log'
+    """
+    stack = getattr(_CAPTURE, "stack", None)
+    if stack is None:
+        stack = _CAPTURE.stack = []
+    kept: list[Figure] = []
+    stack.append(kept)
+    try:
+        yield kept
+    finally:
+        # By identity: two captures holding the same figures compare equal.
+        del stack[next(i for i, k in enumerate(stack) if k is kept)]
 
 
 def output(fmt, title, figsize, dpi, default_size: tuple[float, float]) -> Output:

@@ -10,7 +10,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from app.plots import checks
-from app.plots.figure import (ALERT, DPI, MARKERS, amount, color, frequency_unit, grid, legend, number,
+from app.plots.figure import (ALERT, DIVERGENCE, DPI, MARKERS, amount, color, frequency_unit, grid, legend, number,
                               output, output_doc, quantity, series_style)
 
 #: Largest number of symbol levels along a root locus.
@@ -39,18 +39,114 @@ def _symbol_levels(q: np.ndarray, step: float) -> np.ndarray:
     return np.arange(lo, hi + 1) * step
 
 
+#: Damping ratios of the constant-ζ rays drawn on a root locus.
+ZETA_RAYS = (0.05, 0.1, 0.2, 0.3)
+#: Smallest vertical distance (points) between two branch labels that sit side by side.
+LABEL_GAP_PT = 11.0
+#: Horizontal distance (points) below which two branch labels are side by side.
+LABEL_WIDTH_PT = 24.0
+
+
+def _events(values, name: str, n_parts: int) -> list[tuple]:
+    """``[(q, ..., label)]`` from numbers or tuples of ``n_parts`` numbers and an optional label."""
+    if values is None:
+        return []
+    if isinstance(values, (str, bytes)) or not isinstance(values, Sequence):
+        raise ValueError(f"{name}: must be a sequence")
+    out = []
+    for n, v in enumerate(values):
+        if n_parts == 1 and not isinstance(v, Sequence):
+            v = (v,)
+        if isinstance(v, (str, bytes)) or not isinstance(v, Sequence) or len(v) not in (n_parts, n_parts + 1):
+            raise ValueError(f"{name}[{n}]: must be {n_parts} number(s) and an optional label")
+        try:
+            nums = tuple(float(x) for x in v[:n_parts])
+        except (TypeError, ValueError):
+            raise ValueError(f"{name}[{n}]: must be {n_parts} number(s) and an optional label") from None
+        if not all(math.isfinite(x) for x in nums):
+            raise ValueError(f"{name}[{n}]: values must be finite")
+        label = checks.text(v[n_parts], f"{name}[{n}][{n_parts}]", optional=True) if len(v) > n_parts else None
+        out.append(nums + (label,))
+    return out
+
+
+def _view(z: np.ndarray, extra: np.ndarray, w_max: float | None) -> tuple[float, float, float, float]:
+    """Data bounds (Re lo, Re hi, Im lo, Im hi) of the roots inside ``|Im| <= w_max``, 5 % margins."""
+    pts = np.concatenate([z.ravel(), extra.ravel()])
+    pts = pts[np.isfinite(pts)]
+    if w_max is not None:
+        inside = pts[np.abs(pts.imag) <= w_max]
+        pts = inside if inside.size else np.array([0j, 1j * w_max])
+    x_lo, x_hi = float(pts.real.min()), float(pts.real.max())
+    y_lo, y_hi = float(pts.imag.min()), float(pts.imag.max())
+    if w_max is not None:
+        y_hi = min(max(y_hi, 0.0), w_max)
+    dx = max(x_hi - x_lo, 1e-12 * max(abs(x_lo), 1.0))
+    dy = max(y_hi - y_lo, 1e-12 * max(abs(y_lo), 1.0))
+    return x_lo - 0.05 * dx, x_hi + 0.05 * dx, y_lo - 0.05 * dy, y_hi + 0.05 * dy
+
+
+def _zeta_rays(ax, zetas, x_lim, y_lim) -> None:
+    """Lines of constant damping ratio ``ζ``: ``s = r (-ζ + i sqrt(1 - ζ^2))``, labelled near the top."""
+    reach = 4.0 * max(abs(x_lim[0]), abs(x_lim[1]), abs(y_lim[0]), abs(y_lim[1]))
+    for zeta in zetas:
+        c, s_ = -zeta, math.sqrt(1.0 - zeta * zeta)
+        ax.plot([0.0, reach * c], [0.0, reach * s_], color="0.55", lw=0.7, ls=(0, (4, 3)), zorder=0.5,
+                gid=f"zeta-{zeta:g}")
+        y = 0.97 * y_lim[1]
+        x = y * c / s_
+        if y > 0 and x_lim[0] < x < x_lim[1]:
+            ax.text(x, y, f"ζ = {zeta:g}", fontsize=7, color="0.4", ha="right", va="top", rotation=0,
+                    zorder=0.6, gid=f"zeta-label-{zeta:g}")
+
+
+def _place_labels(fig, ax, anchors: list[tuple[int, str, complex]]) -> None:
+    """Write each branch label next to its first point, stacked apart where points crowd (near the origin).
+
+    Positions are taken after the figure's layout is done (in points), and
+    labels that would overlap are moved up by :data:`LABEL_GAP_PT` with a
+    leader line to their point.
+    """
+    if not anchors:
+        return
+    fig.draw_without_rendering()
+    to_pt = 72.0 / fig.dpi
+    xy = ax.transData.transform(np.array([[a[2].real, a[2].imag] for a in anchors])) * to_pt
+    placed: list[tuple[float, float]] = []
+    for n in np.argsort(xy[:, 1], kind="stable"):
+        j, text, w0 = anchors[n]
+        x, y = xy[n]
+        y_text = y + 4.0
+        for px, py in sorted(placed, key=lambda p: p[1]):
+            if abs(px - x) < LABEL_WIDTH_PT and abs(py - y_text) < LABEL_GAP_PT:
+                y_text = py + LABEL_GAP_PT
+        placed.append((x, y_text))
+        moved = y_text - y > 4.0 + 1e-9
+        t = ax.annotate(text, xy=(w0.real, w0.imag), xytext=(5.0, y_text - y), textcoords="offset points",
+                        fontsize=9, fontweight="bold", color=color(j), ha="left", va="bottom", zorder=5,
+                        gid=f"label-{j + 1}",
+                        arrowprops=dict(arrowstyle="-", color=color(j), lw=0.6, shrinkA=0, shrinkB=2)
+                        if moved else None)
+        t.set_in_layout(False)  # the axes keep the size the positions were computed for
+
+
 @output_doc("(7.0, 5.5)")
 def root_locus_plot(q, roots, *, branch_labels=None, symbol_every=None, q_marks=None, reference=None,
                     reference_label: str = "reference", hz: bool = False, q_unit: str = "",
+                    flutter=None, divergence=None, omega_max=None, zeta_rays=ZETA_RAYS,
                     title: str | None = None, fmt: str = "svg", figsize=None, dpi: int = DPI) -> bytes:
     """Root loci ``Im(s)`` vs ``Re(s)`` of branches tracked along a q sweep.
 
     The presentation of the paper's Figs. 7-8: one line per branch of the
     Eq. 14 system matrix with variable dynamic pressure, symbols every
     ``symbol_every`` (e.g. every 0.5 psi), the mode number of each branch
-    next to its first (``q = 0``) point and the imaginary axis -- where
-    ``q_F`` is read as a branch crosses to the right at ``s = i omega_F`` --
-    drawn heavy, with the unstable half-plane lightly shaded.
+    next to its first (``q = 0``) point (stacked apart with a leader line
+    where first points crowd) and the imaginary axis -- where ``q_F`` is
+    read as a branch crosses to the right at ``s = i omega_F`` -- drawn
+    heavy, with the unstable half-plane lightly shaded and rays of constant
+    damping ratio ``ζ`` from the origin.  Flutter points (``s = i omega_F``)
+    and divergence points (a real root through ``s = 0``) have their own
+    markers and legend entries.
 
     Parameters
     ----------
@@ -69,7 +165,7 @@ def root_locus_plot(q, roots, *, branch_labels=None, symbol_every=None, q_marks=
         (a single shape when there are more levels than shapes).
     q_marks : sequence of float, optional
         Further dynamic pressures marked on every branch with a star
-        (e.g. ``q_F`` or the weighting ``q_d``), each inside ``[q[0], q[-1]]``.
+        (e.g. the weighting ``q_d``), each inside ``[q[0], q[-1]]``.
     reference : tuple (q_ref, roots_ref), optional
         Reference roots drawn as separate ``+`` markers, e.g. p-k roots at
         the symbol dynamic pressures; ``roots_ref`` has shape
@@ -79,15 +175,29 @@ def root_locus_plot(q, roots, *, branch_labels=None, symbol_every=None, q_marks=
     hz : bool, optional
         Divide both axes by ``2 pi`` (Hz) instead of rad/s.
     q_unit : str, optional
-        Unit appended to the q values in the legend (e.g. ``"psi"``).
+        Unit appended to every q value in the legend (e.g. ``"psi"``).
+    flutter : sequence of (q_F, omega_F) or (q_F, omega_F, label), optional
+        Flutter crossings, ``omega_F`` in rad/s, marked at ``s = i omega_F``.
+    divergence : sequence of q_D or (q_D, label), optional
+        Divergence crossings (a real root through ``s = 0``), marked at the
+        origin; the label names the structural mode whose static stiffness
+        vanishes (e.g. ``"mode 1"``).
+    omega_max : float, optional
+        Frequency window (rad/s, like ``roots``): the view covers the roots
+        with ``|Im(s)| <= omega_max`` only, so a far (e.g. fictitious-mass)
+        branch does not squash the band of interest.
+    zeta_rays : sequence of float, optional
+        Damping ratios of the constant-ζ rays, each in (0, 1); empty for none.
     {output}
+        Default title ``"Root locus, q = q0 … q1 <q_unit>"``.
 
     Returns
     -------
     bytes
         The encoded image.  SVG ids: ``branch-<j>`` (1-based) per line,
         ``q-level-<l>`` per symbol level, ``q-mark-<i>``, ``reference``,
-        ``label-<j>``, ``imaginary-axis``.
+        ``label-<j>``, ``imaginary-axis``, ``flutter-<n>``,
+        ``divergence-<n>``, ``zeta-<ζ>``.
 
     Examples
     --------
@@ -95,12 +205,15 @@ def root_locus_plot(q, roots, *, branch_labels=None, symbol_every=None, q_marks=
     >>> q = np.linspace(0.0, 2.0, 41)
     >>> roots = np.stack([-0.2 - 0.5 * q + 1j * (30.0 + 2 * q),
     ...                   -0.3 + 0.6 * q + 1j * (45.0 - 3 * q)], axis=1)
-    >>> svg = root_locus_plot(q, roots, symbol_every=0.5, q_unit="psi")
+    >>> svg = root_locus_plot(q, roots, symbol_every=0.5, q_unit="psi", flutter=[(0.5, 43.5)])
     >>> svg[:5]
     b'<?xml'
     """
-    out = output(fmt, title, figsize, dpi, (7.0, 5.5))
     q = checks.vector(q, "q", increasing=True)
+    q_unit = checks.text(q_unit, "q_unit")
+    if title is None:
+        title = f"Root locus, q = {number(q[0])} … {amount(q[-1], q_unit)}"
+    out = output(fmt, title, figsize, dpi, (7.0, 5.5))
     z = checks.complex_columns(roots, "roots", q.size)
     n_b = z.shape[1]
     if not np.any(np.isfinite(z)):
@@ -115,7 +228,13 @@ def root_locus_plot(q, roots, *, branch_labels=None, symbol_every=None, q_marks=
             raise ValueError(f"q_marks: values must lie inside the sweep [{q[0]:g}, {q[-1]:g}]")
     ref = checks.reference_curves(reference, complex_ok=True)
     reference_label = checks.text(reference_label, "reference_label")
-    q_unit = checks.text(q_unit, "q_unit")
+    flut = _events(flutter, "flutter", 2)
+    div = _events(divergence, "divergence", 1)
+    w_max = checks.positive(omega_max, "omega_max")
+    zetas = checks.vector(np.atleast_1d(checks.numeric(list(zeta_rays), "zeta_rays")), "zeta_rays", min_len=0) \
+        if zeta_rays is not None else np.empty(0)
+    if np.any((zetas <= 0.0) | (zetas >= 1.0)):
+        raise ValueError("zeta_rays: damping ratios must lie in (0, 1)")
     scale, unit = frequency_unit(hz)
 
     fig, ax = out.axes()
@@ -144,33 +263,47 @@ def root_locus_plot(q, roots, *, branch_labels=None, symbol_every=None, q_marks=
         (h,) = ax.plot(w.real, w.imag, ls="none", marker="+", ms=7, mew=1.2, color="black",
                        zorder=4, label=reference_label, gid="reference")
         handles.append(h)
+    for n, (qf, wf, lab) in enumerate(flut):
+        text = f"flutter q_F = {amount(qf, q_unit)}, {amount(wf * scale, unit)}" + (f" ({lab})" if lab else "")
+        (h,) = ax.plot([0.0], [wf * scale], ls="none", marker="o", ms=9, mfc="none", mec=ALERT, mew=1.8,
+                       zorder=6, label=text, gid=f"flutter-{n + 1}")
+        handles.append(h)
+    for n, (qd, lab) in enumerate(div):
+        text = f"divergence q_D = {amount(qd, q_unit)}" + (f" ({lab})" if lab else "")
+        (h,) = ax.plot([0.0], [0.0], ls="none", marker="D", ms=8, mfc="none", mec=DIVERGENCE, mew=1.8,
+                       zorder=6, label=text, gid=f"divergence-{n + 1}")
+        handles.append(h)
 
-    for j, lab in enumerate(labels):
-        drawn = np.flatnonzero(np.isfinite(z[:, j]))
-        if not lab or drawn.size == 0:
-            continue
-        w0 = z[drawn[0], j] * scale
-        ax.annotate(lab, xy=(w0.real, w0.imag), xytext=(5, 4), textcoords="offset points",
-                    fontsize=9, fontweight="bold", color=color(j), ha="left", va="bottom",
-                    zorder=5, gid=f"label-{j + 1}")
-
-    ax.autoscale_view()
-    x_lo, x_hi = ax.get_xlim()
-    y_lim = ax.get_ylim()
+    extra = np.array([0j] if div else [], complex)
+    if flut:
+        extra = np.concatenate([extra, 1j * np.array([f[1] for f in flut])])
+    x_lo, x_hi, y_lo, y_hi = _view(z * scale, extra * scale, None if w_max is None else w_max * scale)
     # Keep the imaginary axis and a strip of the unstable half-plane in view.
     width = max(x_hi - x_lo, 1e-12)
     x_hi = max(x_hi, 0.06 * width)
     x_lo = min(x_lo, -0.06 * width)
+    if div:
+        height = max(y_hi - y_lo, 1e-12)
+        y_lo = min(y_lo, -0.04 * height)
     ax.axvspan(0.0, x_hi, color=ALERT, alpha=0.06, lw=0, zorder=0, gid="unstable-region")
     ax.axvline(0.0, color="black", lw=1.6, zorder=1, gid="imaginary-axis")
     ax.axhline(0.0, color="0.6", lw=0.7, zorder=1)
     ax.set_xlim(x_lo, x_hi)
-    ax.set_ylim(*y_lim)  # the real-axis line must not pull the view down to Im = 0
+    ax.set_ylim(y_lo, y_hi)
+    _zeta_rays(ax, zetas, (x_lo, x_hi), (y_lo, y_hi))
     ax.set_xlabel(quantity("Re(s)", unit))
     ax.set_ylabel(quantity("Im(s)", unit))
     grid(ax, "0.9")
     if handles:
         legend(ax, handles, framealpha=0.9)
+    anchors = []
+    for j, lab in enumerate(labels):
+        drawn = np.flatnonzero(np.isfinite(z[:, j]))
+        if lab and drawn.size:
+            w0 = z[drawn[0], j] * scale
+            if y_lo <= w0.imag <= y_hi and x_lo <= w0.real <= x_hi:
+                anchors.append((j, lab, w0))
+    _place_labels(fig, ax, anchors)
     return out.encode(fig)
 
 
@@ -195,14 +328,16 @@ def _crossing_list(crossings) -> list[tuple[float, float, str | None]]:
 
 
 @output_doc("(7.5, 6.5)")
-def vg_plot(x, freq_hz, damping, *, xlabel: str = "q", branch_labels=None, crossings=None,
-            damping_label: str = "damping ratio ζ", title: str | None = None, fmt: str = "svg",
-            figsize=None, dpi: int = DPI) -> bytes:
+def vg_plot(x, freq_hz, damping, *, xlabel: str = "q", branch_labels=None, crossings=None, divergence=None,
+            damping_label: str = "damping ratio ζ", unstable: str = "below", title: str | None = None,
+            fmt: str = "svg", figsize=None, dpi: int = DPI) -> bytes:
     """V-g / V-f plot: damping and frequency of each branch against q or V.
 
     Two panels sharing the abscissa: damping on top with the zero line drawn
-    heavy, frequency below; flutter crossings are marked on both panels and
-    joined by a dotted vertical line.
+    heavy and the unstable side lightly shaded, frequency below; flutter
+    crossings (circles) and divergence points (diamonds at zero frequency)
+    are marked on both panels, joined by a dotted vertical line, each kind
+    with its own legend entry.
 
     Parameters
     ----------
@@ -211,26 +346,35 @@ def vg_plot(x, freq_hz, damping, *, xlabel: str = "q", branch_labels=None, cross
     freq_hz : array_like, shape (n, n_branches) or (n,)
         Frequencies in Hz; NaN leaves a gap.
     damping : array_like, same shape as ``freq_hz``
-        Damping of each branch in the caller's convention (e.g. the damping
-        ratio ``zeta = -Re(lambda)/|lambda|`` of ``RootLocus.damping`` or the
-        p-k ``g``), NaN allowed.
+        Damping of each branch in the caller's convention: the damping
+        ratio ``zeta = -Re(lambda)/|lambda|`` of ``RootLocus.damping``
+        (positive stable, ``unstable="below"``) or NASTRAN's
+        ``g = 2 Re(lambda)/|Im(lambda)|`` (about ``-2 zeta``, positive
+        unstable, ``unstable="above"``); NaN allowed.
     xlabel : str, optional
-        Abscissa label, e.g. ``"q, psi"`` or ``"V, m/s"``.
+        Abscissa label with its unit, e.g. ``"q, psi"`` or ``"V, m/s"``.
     branch_labels : sequence of str, optional
         Legend entries; default ``"mode 1" ..``.
     crossings : sequence of tuples, optional
-        ``(x_c, f_c)`` or ``(x_c, f_c, label)`` per crossing (``q_F`` or
-        ``V_F`` and ``omega_F / 2 pi``), e.g. from
+        Flutter crossings ``(x_c, f_c)`` or ``(x_c, f_c, label)`` (``q_F``
+        or ``V_F`` and ``omega_F / 2 pi``), e.g. from
         :class:`app.numerics.stability.Crossing` records.
+    divergence : sequence of x_D or (x_D, label), optional
+        Divergence points (``q_D`` or ``V_D``): a real root through
+        ``s = 0``, zero damping at zero frequency.
     damping_label : str, optional
         Ordinate label of the damping panel.
+    unstable : {"below", "above"}, optional
+        Side of the zero line that is unstable in the ``damping`` convention.
     {output}
 
     Returns
     -------
     bytes
         The encoded image.  SVG ids: ``damping-<j>``, ``frequency-<j>``,
-        ``crossing-<n>-damping``, ``crossing-<n>-frequency``.
+        ``crossing-<n>-damping``, ``crossing-<n>-frequency``,
+        ``divergence-<n>-damping``, ``divergence-<n>-frequency``,
+        ``unstable-damping``.
 
     Examples
     --------
@@ -238,7 +382,7 @@ def vg_plot(x, freq_hz, damping, *, xlabel: str = "q", branch_labels=None, cross
     >>> q = np.linspace(0.0, 3.0, 31)
     >>> f = np.stack([10 + q, 30 - 2 * q], axis=1)
     >>> g = np.stack([0.02 - 0.02 * q, 0.01 + 0.005 * q], axis=1)
-    >>> vg_plot(q, f, g, xlabel="q, psi", crossings=[(1.0, 11.0)], fmt="png")[:4]
+    >>> vg_plot(q, f, g, xlabel="q, psi", crossings=[(1.0, 11.0)], divergence=[2.5], fmt="png")[:4]
     b'\\x89PNG'
     """
     out = output(fmt, title, figsize, dpi, (7.5, 6.5))
@@ -250,8 +394,11 @@ def vg_plot(x, freq_hz, damping, *, xlabel: str = "q", branch_labels=None, cross
     n_b = f.shape[1]
     labels = checks.labels(branch_labels, n_b, "branch_labels", lambda j: f"mode {j + 1}")
     cross = _crossing_list(crossings)
+    div = _events(divergence, "divergence", 1)
     xlabel = checks.text(xlabel, "xlabel")
     damping_label = checks.text(damping_label, "damping_label")
+    if unstable not in ("below", "above"):
+        raise ValueError(f"unstable: must be 'below' or 'above', got {unstable!r}")
 
     fig = out.figure()
     ax_g, ax_f = fig.subplots(2, 1, sharex=True)
@@ -259,21 +406,43 @@ def vg_plot(x, freq_hz, damping, *, xlabel: str = "q", branch_labels=None, cross
         ax_g.plot(x, g[:, j], label=labels[j], gid=f"damping-{j + 1}", **series_style(j))
         ax_f.plot(x, f[:, j], gid=f"frequency-{j + 1}", **series_style(j))
     ax_g.axhline(0.0, color="black", lw=1.4, zorder=1, gid="zero-damping")
+    handles, names = ax_g.get_legend_handles_labels()
     for n, (xc, fc, lab) in enumerate(cross):
         for ax in (ax_g, ax_f):
             ax.axvline(xc, color=ALERT, lw=0.9, ls=":", zorder=1)
         for ax, y, part in ((ax_g, 0.0, "damping"), (ax_f, fc, "frequency")):
-            ax.plot([xc], [y], ls="none", marker="o", ms=7, mfc="none", mec=ALERT, mew=1.5,
-                    zorder=4, gid=f"crossing-{n + 1}-{part}")
+            (h,) = ax.plot([xc], [y], ls="none", marker="o", ms=7, mfc="none", mec=ALERT, mew=1.5,
+                           zorder=4, gid=f"crossing-{n + 1}-{part}")
         ax_g.annotate(lab if lab else number(xc), xy=(xc, 0.0), xytext=(4, 5), textcoords="offset points",
                       fontsize=8, color=ALERT, gid=f"crossing-{n + 1}-label")
         ax_f.annotate(amount(fc, "Hz"), xy=(xc, fc), xytext=(4, 5), textcoords="offset points",
                       fontsize=8, color=ALERT)
+        if n == 0:
+            handles.append(h)
+            names.append("flutter")
+    for n, (xd, lab) in enumerate(div):
+        for ax in (ax_g, ax_f):
+            ax.axvline(xd, color=DIVERGENCE, lw=0.9, ls="--", zorder=1)
+        for ax, part in ((ax_g, "damping"), (ax_f, "frequency")):
+            (h,) = ax.plot([xd], [0.0], ls="none", marker="D", ms=7, mfc="none", mec=DIVERGENCE, mew=1.5,
+                           zorder=4, clip_on=False, gid=f"divergence-{n + 1}-{part}")
+        ax_g.annotate(lab if lab else number(xd), xy=(xd, 0.0), xytext=(4, -11), textcoords="offset points",
+                      fontsize=8, color=DIVERGENCE, gid=f"divergence-{n + 1}-label")
+        if n == 0:
+            handles.append(h)
+            names.append("divergence")
+    ax_g.autoscale_view()
+    lo, hi = ax_g.get_ylim()
+    span = (lo, 0.0) if unstable == "below" else (0.0, hi)
+    if span[1] > span[0]:
+        ax_g.axhspan(*span, color=ALERT, alpha=0.06, lw=0, zorder=0, gid="unstable-damping")
+    ax_g.set_ylim(lo, hi)
     ax_g.set_ylabel(damping_label)
     ax_f.set_ylabel(quantity("frequency", "Hz"))
     ax_f.set_xlabel(xlabel)
+    ax_f.set_ylim(bottom=min(0.0, ax_f.get_ylim()[0]) if div else None)
     for ax in (ax_g, ax_f):
         grid(ax, "0.9")
-    if any(labels):
-        legend(fig, *ax_g.get_legend_handles_labels(), loc="outside right upper")
+    if any(names):
+        legend(fig, handles, names, loc="outside right upper")
     return out.encode(fig)

@@ -76,6 +76,23 @@ class RootLocusQuery(FlutterQuery):
     plot: Literal["root_locus", "vg"] = Field("root_locus", description="Root-locus (Im vs Re) or V-g/V-f plot.")
     symbol_every: float | None = Field(None, gt=0, description="Plot symbols every Δq.")
     include_lags: bool = Field(False, description="Include aerodynamic lag branches.")
+    modes: list[int] | None = Field(
+        None, min_length=1, max_length=200,
+        description="Plots: structural modes to draw (1-based, ascending natural frequency of the actual case, as "
+                    "`branches[].mode`); default every mode that is not dominated by a fictitious mass.")
+    omega_max: float | None = Field(None, gt=0, description="Plots: frequency window, rad/s; the view covers |Im s| ≤ ω_max.")
+    include_fictitious: bool = Field(False, description="Plots: also draw branches dominated by fictitious-mass modes.")
+    x_axis: Literal["auto", "q", "V"] = Field(
+        "auto", description="V-g plot abscissa: auto is V for matched flight, q for nonmatched (fixed V).")
+    damping_measure: Literal["zeta", "g"] = Field(
+        "zeta", description="V-g plot damping: ζ = −Re s/|s| (positive stable) or NASTRAN's g = 2 Re s/|Im s| "
+                            "(≈ −2ζ, positive unstable, as in F06 files and pyNastran).")
+
+    @model_validator(mode="after")
+    def _modes(self) -> "RootLocusQuery":
+        if self.modes is not None and any(m < 1 for m in self.modes):
+            raise ValueError("modes: mode numbers are 1-based")
+        return self
 
 
 class StateSpaceQuery(BaseModel):

@@ -216,25 +216,24 @@ def _plots_data(ctx: Context, principal: Principal, model_id: str, entry, defn: 
                 figs["freq_error"] = str(exc)
         if entry.aero is not None:
             fq = FlutterQuery(flight=flight)
+            # Symbols every fifth of the q range, as in the paper's Figs. 7-8.
+            step = _nice(float(flight.get("q_range", [0.0, 0.0])[1]) / 5) or None
             try:
-                # Symbols every fifth of the q range, as in the paper's Figs. 7-8.
-                step = _nice(float(flight.get("q_range", [0.0, 0.0])[1]) / 5) or None
                 rl = RootLocusQuery(flight=flight, format="svg", symbol_every=step)
-                figs["rl"] = stab.root_locus(ctx, principal.tenant_id, model_id, rl)
+                both = stab.locus_plots(ctx, principal.tenant_id, model_id, rl)   # one Eq. 14 search
+                figs["rl"], figs["vg"] = both["root_locus"], both["vg"]
             except (ValueError, FictusError, ValidationError) as exc:
-                figs["rl_error"] = str(exc)
+                figs["rl_error"] = figs["vg_error"] = getattr(exc, "detail", str(exc))
             if grid is not None:
                 spacing = np.geomspace if log_x else np.linspace
                 pts = spacing(grid[0], grid[-1], N_FLUTTER_POINTS)
                 try:
                     res = stab.sweep(ctx, principal.tenant_id, model_id,
                                      SweepQuery(parameters={name: pts.tolist()}, frequencies=False, flutter=fq))
-                    qf = np.array([np.nan if x is None else x for x in res["flutter_dynamic_pressure"]], dtype=float)
-                    wf = np.array([np.nan if x is None else x for x in res["flutter_frequency_hz"]], dtype=float)
-                    figs["flutter"] = plots.flutter_boundary_plot(pts, qf, omega_F_hz=wf, parameter_name=label,
-                                                                  log_x=log_x)
+                    figs["flutter"] = stab.sweep_plot(res, "svg")       # q_F, q_D and f_F vs the parameter
+                    figs["divergence_found"] = any(x is not None for x in res["divergence_dynamic_pressure"])
                 except (ValueError, FictusError) as exc:
-                    figs["flutter_error"] = str(exc)
+                    figs["flutter_error"] = getattr(exc, "detail", str(exc))
         _plots.put(key, figs)
     return {
         "name": name,
@@ -243,6 +242,8 @@ def _plots_data(ctx: Context, principal: Principal, model_id: str, entry, defn: 
         "flight": _flight_text(flight) if entry.aero is not None else None,
         "freq": {"svg": figs.get("freq"), "error": range_err or figs.get("freq_error")},
         "rl": {"svg": figs.get("rl"), "error": figs.get("rl_error")},
+        "vg": {"svg": figs.get("vg"), "error": figs.get("vg_error")},
+        "divergence_found": figs.get("divergence_found", False),
         "flutter": {"svg": figs.get("flutter"), "error": range_err or figs.get("flutter_error")},
     }
 
@@ -310,7 +311,7 @@ def _results(ctx: Context, principal: Principal, model_id: str, entry, qp, fligh
                 fl = stab.flutter(ctx, principal.tenant_id, model_id,
                                   FlutterQuery(variation=variation, flight=flight, method=method))
                 res["flutter"] = {**fl, "flight": _flight_text(flight), "first": fl.get("flutter"),
-                                  "spurious": fl.get("spurious")}
+                                  "first_divergence": fl.get("divergence"), "spurious": fl.get("spurious")}
             except (FictusError, ValidationError) as exc:
                 res["flutter_error"] = getattr(exc, "detail", str(exc))
     return res
