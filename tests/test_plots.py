@@ -374,7 +374,7 @@ def test_rfa_fit_argand_tabulated_points_on_curve(rendered):
     root = svg_root(rendered[("rfa", "svg")])
     Qf = gaf(K_FINE)
     for (i, j) in [(0, 0), (1, 2)]:
-        tag = f"{i + 1}-{j + 1}"
+        tag = f"{i}-{j}"  # 0-based, as the terms requested
         fit = path_xy(group(root, f"fit-{tag}"))
         assert fit.shape == (K_FINE.size, 2)
         fx, fy = fit_xy(np.column_stack([Qf[:, i, j].real, Qf[:, i, j].imag]), fit)
@@ -382,7 +382,7 @@ def test_rfa_fit_argand_tabulated_points_on_curve(rendered):
         Qt = gaf(K_TAB)[:, i, j]
         np.testing.assert_allclose(tab, np.column_stack([fx(Qt.real), fy(Qt.imag)]), atol=TOL_PT)
     words = texts(root)
-    assert {"Q[1,1]", "Q[2,3]", "Re Q", "Im Q", "k=0", "k=1.5", "tabulated", "approximation"} <= set(words)
+    assert {"Q[0,0]", "Q[1,2]", "Re Q", "Im Q", "k=0", "k=1.5", "tabulated", "approximation"} <= set(words)
 
 
 def test_rfa_fit_callable_equals_array_and_k_style():
@@ -395,9 +395,9 @@ def test_rfa_fit_callable_equals_array_and_k_style():
     assert len(group_ids(root, "axes_")) == 5  # the sixth cell of the 3 x 2 grid is hidden
     root = svg_root(plots.rfa_fit_plot(K_TAB, gaf(K_TAB), gaf(K_TAB), [(1, 1)], style="k"))
     Qt = gaf(K_TAB)[:, 1, 1]
-    page = np.vstack([path_xy(group(root, "fit-re-2-2")), path_xy(group(root, "fit-im-2-2"))])
+    page = np.vstack([path_xy(group(root, "fit-re-1-1")), path_xy(group(root, "fit-im-1-1"))])
     fx, fy = fit_xy(np.column_stack([np.tile(K_TAB, 2), np.r_[Qt.real, Qt.imag]]), page)
-    np.testing.assert_allclose(uses_xy(group(root, "tab-im-2-2")), np.column_stack([fx(K_TAB), fy(Qt.imag)]),
+    np.testing.assert_allclose(uses_xy(group(root, "tab-im-1-1")), np.column_stack([fx(K_TAB), fy(Qt.imag)]),
                                atol=TOL_PT)
 
 
@@ -490,7 +490,7 @@ def test_time_history_panels_share_time_and_title_is_drawn(rendered):
     page = np.vstack([path_xy(group(root, f"series-1-{i}")) for i in (0, 1)])
     fx1, _ = fit_xy(np.column_stack([np.tile(t, 2), np.r_[t, 0.5 - t**2]]), page)
     np.testing.assert_allclose(fx1.coef, fx0.coef, atol=1e-6)  # one time axis for both panels
-    assert {"response", "sensors", "deflections", "y1", "delta1", "delta2", "t (s)"} <= set(texts(root))
+    assert {"response", "sensors", "deflections", "y1", "delta1", "delta2", "time t, s"} <= set(texts(root))
 
 
 # ---------------------------------------------------------------------------

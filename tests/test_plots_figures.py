@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from matplotlib.text import Text
 
 from app import plots
 from app.plots.figure import capture
@@ -124,3 +125,159 @@ def test_capture_keeps_only_this_threads_figures_in_order():
         plots.bode_plot(w, 1 / (1 + 1j * w), title="outer")
     assert [f._suptitle.get_text() for f in outer] == ["inner", "outer"]
     assert [f._suptitle.get_text() for f in inner] == ["inner"]
+
+
+# ---------------------------------------------------------------------------
+# root locus: window, rays, title, units, labels apart
+# ---------------------------------------------------------------------------
+def test_root_locus_window_rays_title_and_units():
+    z = locus(Q)
+    fig = _one(lambda: plots.root_locus_plot(Q, z, q_unit="Pa", symbol_every=0.5, omega_max=100.0))
+    ax = fig.axes[0]
+    # The far branch (3000 rad/s) does not set the view: the window ends at omega_max.
+    lo, hi = ax.get_ylim()
+    assert 45.0 < hi <= 100.0 and lo < 20.0       # both elastic branches (20 ... 45 rad/s) in view
+    x_lo, x_hi = ax.get_xlim()
+    assert x_lo > -3.0 - 0.5 * 2.0            # the far branch's Re does not set the view either
+    assert x_lo < 0.0 < x_hi
+    assert fig._suptitle.get_text() == "Root locus, q = 0 … 2 Pa"
+    assert "q = 0.5 Pa" in _legend_texts(fig) and "q = 2 Pa" in _legend_texts(fig)
+    assert ax.get_xlabel() == "Re(s), rad/s" and ax.get_ylabel() == "Im(s), rad/s"
+    # Constant-zeta rays through the origin: s = r(-zeta + i sqrt(1 - zeta^2)).
+    assert _gids(fig, "zeta-0") == ["zeta-0.05", "zeta-0.1", "zeta-0.2", "zeta-0.3"]
+    for zeta in (0.05, 0.3):
+        (x0, x1), (y0, y1) = (_by_gid(fig, f"zeta-{zeta:g}").get_xdata(), _by_gid(fig, f"zeta-{zeta:g}").get_ydata())
+        assert (x0, y0) == (0.0, 0.0)
+        assert -x1 / np.hypot(x1, y1) == pytest.approx(zeta, rel=1e-12)
+    # The far branch's label is not written into the window.
+    assert _gids(fig, "label-") == ["label-1", "label-2"]
+
+
+def test_root_locus_labels_near_the_origin_do_not_overlap():
+    q = np.linspace(0.0, 1.0, 11)[:, None]
+    # Four branches starting within 1 rad/s of each other near the origin, one far.
+    z = (np.array([-0.1, -0.12, -0.15, -0.11, -2.0]) - 0.5 * q
+         + 1j * (np.array([0.5, 0.9, 1.2, 1.5, 60.0]) + np.array([1, 2, 3, 4, 5]) * q))
+    fig = _one(lambda: plots.root_locus_plot(q[:, 0], z))
+    fig.draw_without_rendering()
+    r = fig.canvas.get_renderer()
+    # The text of each label (an annotation's own extent also covers its leader line).
+    boxes = [Text.get_window_extent(_by_gid(fig, f"label-{j}"), r) for j in range(1, 6)]
+    for a in range(5):
+        for b in range(a + 1, 5):
+            assert not boxes[a].overlaps(boxes[b]), (a + 1, b + 1)
+    # A moved label keeps a leader line to its branch's first point.
+    moved = [_by_gid(fig, f"label-{j}") for j in range(2, 5)]
+    assert any(t.arrow_patch is not None for t in moved)
+    assert _by_gid(fig, "label-1").xy == (z[0, 0].real, z[0, 0].imag)
+
+
+# ---------------------------------------------------------------------------
+# V-g: unstable side, NASTRAN g
+# ---------------------------------------------------------------------------
+@pytest.mark.parametrize("side", ["below", "above"])
+def test_vg_shades_the_unstable_side_of_the_damping_convention(side):
+    x = np.linspace(0.0, 3.0, 31)
+    g = np.column_stack([0.02 - 0.02 * x])
+    fig = _one(lambda: plots.vg_plot(x, 10.0 + x, g if side == "below" else -2.0 * g, unstable=side,
+                                     damping_label="g"))
+    ax_g = fig.axes[0]
+    fig.draw_without_rendering()
+    box = _by_gid(fig, "unstable-damping").get_window_extent()
+    y0, y1 = ax_g.transData.inverted().transform(box.get_points())[:, 1]
+    lo, hi = ax_g.get_ylim()
+    np.testing.assert_allclose((y0, y1), (lo, 0.0) if side == "below" else (0.0, hi), atol=1e-9 * (hi - lo))
+
+
+# ---------------------------------------------------------------------------
+# flutter boundary: units, a break at a change of mode, natural frequencies too
+# ---------------------------------------------------------------------------
+def test_flutter_boundary_breaks_the_frequency_line_at_a_change_of_mode():
+    p = np.linspace(1.0, 8.0, 8)
+    wF = np.array([5.0, 5.2, 5.4, 9.0, 9.1, 9.2, 9.3, np.nan])
+    mode = [1, 1, 1, 2, 2, 2, 2, None]
+    fig = _one(lambda: plots.flutter_boundary_plot(p, 100.0 + p, omega_F_hz=wF, flutter_mode=mode, q_unit="psi",
+                                                   parameter_name="k, lb-in/rad"))
+    line = _by_gid(fig, "omega_F")
+    y = line.get_ydata()
+    # A gap between p = 3 (mode 1) and p = 4 (mode 2): no segment joins 5.4 Hz to 9.0 Hz.
+    i = int(np.flatnonzero(np.isnan(y))[0])
+    assert list(y[:i]) == [5.0, 5.2, 5.4] and y[i + 1] == 9.0
+    assert fig.axes[0].get_ylabel() == "dynamic pressure q_F, psi"
+    assert fig.axes[1].get_ylabel() == "flutter frequency ω_F/2π, Hz"
+
+
+def test_flutter_boundary_with_natural_frequencies_draws_both_panels():
+    p = np.linspace(1.0, 8.0, 8)
+    nat = np.column_stack([np.full(8, 3.0), 4.0 + p])
+    fig = _one(lambda: plots.flutter_boundary_plot(p, 100.0 + p, omega_F_hz=4.5 + p, natural_hz=nat,
+                                                   parameter_name="k"))
+    ax_q, ax_f = fig.axes
+    assert _by_gid(fig, "q_F").axes is ax_q and _by_gid(fig, "omega_F").axes is ax_f
+    np.testing.assert_array_equal(_by_gid(fig, "natural-2").get_ydata(), nat[:, 1])
+    assert ax_f.get_ylabel() == "frequency, Hz" and ax_f.get_xlabel() == "k"
+
+
+# ---------------------------------------------------------------------------
+# 2-D sweep: log axis for log-spaced values, contour labels spread over the plot
+# ---------------------------------------------------------------------------
+def test_sweep_2d_log_axis_and_contour_labels_near_the_middle():
+    a, b = np.logspace(1, 4, 13), np.linspace(0.0, 1.0, 6)
+    Z = np.log10(a)[:, None] + 2.0 * b[None, :]
+    fig = _one(lambda: plots.sweep_2d_plot(a, b, Z, names=("k_1, N/m", "m"), zlabel="q_F, Pa", log_x=True))
+    ax = fig.axes[0]
+    assert ax.get_xscale() == "log" and ax.get_yscale() == "linear"
+    labels = [t for t in ax.texts]
+    assert len(labels) >= 4
+    # Each label sits on its level's contour (Z = level) and, in log10 x, in the middle half of the plot.
+    for t in labels:
+        x, y = t.get_position()
+        assert np.log10(x) + 2.0 * y == pytest.approx(float(t.get_text()), abs=0.02)
+    xs = np.log10([t.get_position()[0] for t in labels])
+    # Not piled up at the left edge: spread over the decades, at most the one level that only
+    # touches the corner labelled there.
+    assert np.ptp(xs) > 1.5 and np.sum(xs < 1.0 + 0.1) <= 1 and len(set(np.round(xs, 6))) == len(xs)
+
+
+# ---------------------------------------------------------------------------
+# RFA terms: 0-based as requested
+# ---------------------------------------------------------------------------
+def test_rfa_term_titles_use_the_requested_0_based_indices():
+    k = np.linspace(0.0, 1.5, 8)
+    Q = (1.0 + 1j * k)[:, None, None] * np.ones((1, 2, 3))
+    fig = _one(lambda: plots.rfa_fit_plot(k, Q, Q, [(0, 0), (1, 2)]))
+    assert [ax.get_title() for ax in fig.axes if ax.get_visible()] == ["Q[0,0]", "Q[1,2]"]
+    assert _gids(fig, "fit-") == ["fit-0-0", "fit-1-2"]
+
+
+# ---------------------------------------------------------------------------
+# Bode: computed margins drawn; time response: units on the axes
+# ---------------------------------------------------------------------------
+def test_bode_draws_gain_and_phase_margins_of_the_loop():
+    from app.numerics.control import loop_margins
+
+    w = np.logspace(-1, 2, 400)
+    L = 4.0 / (1.0 + 1j * w) ** 3     # closed form: phase crossover sqrt(3) rad/s, |L| = 1/2 there
+    m = loop_margins(w, L)
+    margins = {"gain_margin_db": m.gain_margin_db, "phase_margin_deg": m.phase_margin_deg,
+               "phase_crossover_rad_s": m.phase_crossover, "gain_crossover_rad_s": m.gain_crossover}
+    fig = _one(lambda: plots.bode_plot(w, 1.0 / (1.0 + 1j * w), loop=L, margins=margins))
+    gm = _by_gid(fig, "gain-margin").get_xydata()
+    np.testing.assert_allclose(gm, [[np.sqrt(3.0), 0.0], [np.sqrt(3.0), -20 * np.log10(2.0)]], rtol=1e-3, atol=1e-3)
+    w_gc = np.sqrt(4.0 ** (2 / 3) - 1.0)                       # |L| = 1
+    pm_closed = 180.0 - 3.0 * np.degrees(np.arctan(w_gc))
+    pm = _by_gid(fig, "phase-margin").get_xydata()
+    assert pm[0, 0] == pytest.approx(w_gc, rel=1e-3) and pm[0, 1] == pytest.approx(-180.0, abs=1e-6)
+    assert pm[1, 1] - pm[0, 1] == pytest.approx(pm_closed, abs=0.05)
+    texts = _legend_texts(fig)
+    assert any(t.startswith("gain margin 6.02") for t in texts) and any(t.startswith("phase margin") for t in texts)
+    with pytest.raises(ValueError, match="^margins:"):
+        plots.bode_plot(w, L, margins=margins)
+
+
+def test_time_history_axes_carry_units():
+    t = np.linspace(0.0, 2.0, 41)
+    fig = _one(lambda: plots.time_history_plot(t, [np.sin(t), np.cos(t)], labels=[["y"], ["δ1"]],
+                                               ylabels=["sensors (displacement), m", "deflections δ, rad"]))
+    assert [ax.get_ylabel() for ax in fig.axes] == ["sensors (displacement), m", "deflections δ, rad"]
+    assert fig.axes[-1].get_xlabel() == "time t, s"

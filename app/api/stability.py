@@ -164,7 +164,7 @@ def rfa(
             responses={200: {"content": {"image/svg+xml": {}, "image/png": {}}}})
 def rfa_plot(
     model_id: str,
-    terms: Annotated[str, Query(description="Terms as 'i,j;i,j' (0-based row,column).", pattern=r"^\d+,\d+(;\d+,\d+)*$")] = "0,0",
+    terms: Annotated[str, Query(description="Terms as 'i,j;i,j' (0-based row,column, as the Q_b arrays of GET .../rfa); subplot titles use the same indices, Q[0,0] for 0,0.", pattern=r"^\d+,\d+(;\d+,\d+)*$")] = "0,0",
     format: Annotated[str, Query(pattern="^(svg|png)$")] = "svg",
     principal: Principal = Depends(get_principal),
     ctx: Context = Depends(get_ctx),

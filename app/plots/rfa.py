@@ -78,8 +78,10 @@ def rfa_fit_plot(k, Q_tab, Q_fit, terms, *, k_fine=None, style: str = "argand",
         approximation already evaluated on ``k_fine`` (or on ``k`` when
         ``k_fine`` is None).
     terms : sequence of (int, int)
-        0-based ``(row, column)`` indices of the terms to plot (at most 16);
-        subplot titles use 1-based numbers, ``Q[1,1]`` for ``(0, 0)``.
+        0-based ``(row, column)`` indices of the terms to plot (at most 16),
+        as in the API's ``terms`` parameter and the ``Q_b[k, i, j]`` arrays;
+        subplot titles and SVG ids use the same 0-based numbers, ``Q[0,0]``
+        for ``(0, 0)``.
     k_fine : array_like, shape (n_fine,), optional
         Reduced frequencies of the fitted curve; default 201 points from 0
         to ``max(k)`` for a callable ``Q_fit``.
@@ -91,7 +93,7 @@ def rfa_fit_plot(k, Q_tab, Q_fit, terms, *, k_fine=None, style: str = "argand",
     -------
     bytes
         The encoded image.  SVG ids: ``fit-<i>-<j>`` and ``tab-<i>-<j>``
-        (1-based, argand) or ``fit-re-<i>-<j>``, ``fit-im-<i>-<j>``,
+        (0-based, argand) or ``fit-re-<i>-<j>``, ``fit-im-<i>-<j>``,
         ``tab-re-<i>-<j>``, ``tab-im-<i>-<j>`` (``style="k"``).
 
     Examples
@@ -135,7 +137,7 @@ def rfa_fit_plot(k, Q_tab, Q_fit, terms, *, k_fine=None, style: str = "argand",
     axes = np.atleast_1d(fig.subplots(nrows, ncols, squeeze=False).ravel())
     for n, (i, j) in enumerate(pairs):
         ax = axes[n]
-        tag = f"{i + 1}-{j + 1}"
+        tag = f"{i}-{j}"
         yt, yf = Qt[:, i, j], Qf[:, i, j]
         if style == "argand":
             fits, tabs = [(yf.real, yf.imag)], [(yt.real, yt.imag)]
@@ -154,7 +156,7 @@ def rfa_fit_plot(k, Q_tab, Q_fit, terms, *, k_fine=None, style: str = "argand",
         else:
             ax.set_xlabel("k")
         ax.margins(0.08)
-        ax.set_title(f"Q[{i + 1},{j + 1}]", fontsize=10)
+        ax.set_title(f"Q[{i},{j}]", fontsize=10)
         grid(ax)
     for ax in axes[n_t:]:
         ax.set_visible(False)

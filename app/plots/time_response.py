@@ -6,24 +6,26 @@ from __future__ import annotations
 
 import numpy as np
 
-from app.plots.figure import DPI, legend, output, output_doc, series_style
+from app.plots.figure import DPI, legend, output, output_doc, quantity, series_style
 
 
 @output_doc("7.0 wide, 2.4 per panel plus 0.6 high")
-def time_history_plot(t, series, *, labels, ylabels, title: str | None = None, fmt: str = "svg",
-                      figsize=None, dpi: int = DPI) -> bytes:
+def time_history_plot(t, series, *, labels, ylabels, t_unit: str = "s", title: str | None = None,
+                      fmt: str = "svg", figsize=None, dpi: int = DPI) -> bytes:
     """Stacked time histories, one panel per group (e.g. sensor outputs, surface deflections).
 
     Parameters
     ----------
     t : array_like, shape (n,)
-        Time, s; finite, strictly increasing.
+        Time in ``t_unit``; finite, strictly increasing.
     series : sequence of array_like, each shape (n,) or (n, m)
         One panel per entry.
     labels : sequence of sequence of str
         Legend entries per panel.
     ylabels : sequence of str
-        Ordinate label per panel.
+        Ordinate label per panel, with its unit (e.g. ``"deflection δ, rad"``).
+    t_unit : str, optional
+        Unit of ``t`` on the time axis.
     {output}
 
     Returns
@@ -58,5 +60,5 @@ def time_history_plot(t, series, *, labels, ylabels, title: str | None = None, f
         ax.grid(True, alpha=0.3)
         if y.shape[1] > 1 or labs:
             legend(ax)
-    axes[-1].set_xlabel("t (s)")
+    axes[-1].set_xlabel(quantity("time t", t_unit))
     return out.encode(fig)

@@ -219,7 +219,7 @@ def _plots_data(ctx: Context, principal: Principal, model_id: str, entry, defn: 
             # Symbols every fifth of the q range, as in the paper's Figs. 7-8.
             step = _nice(float(flight.get("q_range", [0.0, 0.0])[1]) / 5) or None
             try:
-                rl = RootLocusQuery(flight=flight, format="svg", symbol_every=step)
+                rl = RootLocusQuery(flight=flight, format="svg", symbol_every=step, omega_max=_locus_window(entry))
                 both = stab.locus_plots(ctx, principal.tenant_id, model_id, rl)   # one Eq. 14 search
                 figs["rl"], figs["vg"] = both["root_locus"], both["vg"]
             except (ValueError, FictusError, ValidationError) as exc:
@@ -246,6 +246,15 @@ def _plots_data(ctx: Context, principal: Principal, model_id: str, entry, defn: 
         "divergence_found": figs.get("divergence_found", False),
         "flutter": {"svg": figs.get("flutter"), "error": range_err or figs.get("flutter_error")},
     }
+
+
+def _locus_window(entry) -> float | None:  # noqa: ANN001
+    """Frequency window of the page's root locus: the lowest four elastic modes the default flight
+    range is chosen for (see :func:`_default_flight`), with a quarter to spare (rad/s)."""
+    omega_b = np.asarray(entry.reduced.omega_b, dtype=float)
+    fict = set(entry.fictitious_modes)
+    elastic = [w for i, w in enumerate(omega_b) if i not in fict and w > 1e-6 * max(omega_b.max(), 1e-300)][:4]
+    return 1.25 * float(max(elastic)) if elastic else None
 
 
 def _flight_text(f: dict[str, Any]) -> str:

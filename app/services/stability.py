@@ -369,6 +369,9 @@ def _locus_plots(ctx: Context, tenant_id: str, model_id: str, entry: CachedModel
     f_hz = locus.freq_hz[:, idx]
     if body.omega_max is not None:
         f_hz = np.where(np.abs(roots.imag) <= body.omega_max, f_hz, np.nan)
+        shown = np.flatnonzero(np.isfinite(f_hz).any(axis=0))   # branches that enter the window
+        if shown.size:
+            roots, f_hz, idx, labels = roots[:, shown], f_hz[:, shown], [idx[i] for i in shown], [labels[i] for i in shown]
     if body.damping_measure == "g":
         with np.errstate(divide="ignore", invalid="ignore"):
             damp = np.where(np.abs(roots.imag) > 0, 2.0 * roots.real / np.abs(roots.imag), np.nan)
@@ -658,7 +661,8 @@ def frequency_response(ctx: Context, tenant_id: str, model_id: str, body: Freque
 
         cols = [(i, j) for i in range(H.shape[1]) for j in range(len(acts))]
         labels = [f"{names_y[i]}/{names_u[j]}" for i, j in cols]
-        return plots.bode_plot(omega, np.stack([H[:, i, j] for i, j in cols], axis=1), labels=labels, fmt=body.format)
+        return plots.bode_plot(omega, np.stack([H[:, i, j] for i, j in cols], axis=1), labels=labels,
+                               loop=L if margins is not None else None, margins=margins, fmt=body.format)
     return {"variation": dict(zip(entry.names, vals[0].tolist())), "omega_rad_s": omega, "outputs": names_y,
             "inputs": names_u, "magnitude_db": np.ascontiguousarray(20 * np.log10(np.maximum(np.abs(H), 1e-300))),
             "phase_deg": np.ascontiguousarray(np.degrees(np.unwrap(np.angle(H), axis=0))),
@@ -708,11 +712,29 @@ def time_response(ctx: Context, tenant_id: str, model_id: str, body: TimeRespons
     names_y = [s.name or f"y{i + 1}" for i, s in enumerate(_sensor_specs(entry))]
     if body.format != "json":
         from app import plots
+        from app.plots.figure import quantity
 
+        units = model_units(ctx, tenant_id, model_id, entry)
         return plots.time_history_plot(t, [y, delta], labels=[names_y, [f"delta{i + 1}" for i in range(n_c)]],
-                                       ylabels=["sensors", "deflections"], fmt=body.format)
+                                       ylabels=[_sensor_label(entry, units),
+                                                quantity("deflections δ", units.get("angle", ""))],
+                                       t_unit=units.get("time", "s"), fmt=body.format)
     return {"variation": dict(zip(entry.names, vals[0].tolist())), "loop": body.loop, "t": t,
             "outputs": names_y, "y": np.ascontiguousarray(y), "deflections": np.ascontiguousarray(delta)}
+
+
+def _sensor_label(entry: CachedModel, units: dict[str, Any]) -> str:
+    """Ordinate of the sensor panel: the unit of the sensors' kind when they share one (Eq. 10 rows)."""
+    from app.plots.figure import quantity
+
+    kinds = {s.kind for s in _sensor_specs(entry)}
+    if len(kinds) != 1:
+        return "sensors"
+    kind = kinds.pop()
+    length, time = units.get("length"), units.get("time")
+    unit = {"displacement": length or "", "velocity": f"{length}/{time}" if length and time else "",
+            "acceleration": f"{length}/{time}²" if length and time else ""}[kind]
+    return quantity(f"sensors ({kind})", unit)
 
 
 def _sensor_specs(entry: CachedModel):  # noqa: ANN202
