@@ -127,8 +127,10 @@ def cmd_serve(settings: Settings, args: argparse.Namespace) -> int:
     print(f"Fictus is starting at {base}")
     print(f"  API docs:        {base}/docs")
     print(f"  local API key:   {key}")
+    print(f"  web pages:       {base}/login (sign in with the key), then {base}/models")
     if model_id:
         print(f"  example model:   {model_id}  (GET {base}/v1/models/{model_id})")
+        print(f"  its page:        {base}/models/{model_id}")
     print(f"  data directory:  {settings.data_dir.resolve()}")
     print("=" * 72 + "\n", flush=True)
     try:

@@ -389,3 +389,13 @@ def test_model_page_shows_divergence_where_the_service_finds_it(client, ctx):  #
     xi = vec[:n, i0]
     _w, chi = sl.eigh(GK, GM)
     assert int(np.argmax(np.abs(chi.T @ GM @ xi))) + 1 == api["divergence"]["branch"]["mode"]
+
+
+def test_readme_documents_the_pages():
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    section = text.split("## Pages in the browser", 1)[1].split("\n## ", 1)[0]
+    for path in ("`/login`", "`/models`", "`/models/{id}`"):
+        assert path in section
+    assert "divergence" in section and "V-g" in section

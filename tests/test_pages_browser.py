@@ -41,7 +41,10 @@ def _chromedriver() -> str | None:
 @pytest.fixture
 def server(tmp_path):  # noqa: ANN001, ANN201
     """A live server on the embedded database: (base url, API key, example model id)."""
-    with embedded_server(tmp_path) as (base, key, model, _text):
+    with embedded_server(tmp_path) as (base, key, model, text):
+        # The banner points a new user at the pages, not only at /docs.
+        assert f"web pages:       {base}/login" in text and f"then {base}/models" in text, text
+        assert f"its page:        {base}/models/{model}" in text, text
         yield base, key, model
 
 
