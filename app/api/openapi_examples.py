@@ -240,6 +240,8 @@ _SWEEP_RESULT = {
     "flutter_frequency_hz": [27.656, 29.322, 7.814],
     "flutter_mode": [4, 4, 2],
     "divergence_dynamic_pressure": [4042.0, 4042.0, 4042.0],
+    "units": {"length": "m", "mass": "kg", "time": "s", "angle": "rad",
+              "dynamic_pressure": "Pa", "velocity": "m/s", "density": "kg/m³", "parameters": {"k_theta": "N*m/rad"}},
 }
 
 _SWEEP_JOB_RESULT = {
@@ -255,6 +257,8 @@ _SWEEP_JOB_RESULT = {
     "flutter_frequency_hz": [27.656, 27.837, 28.143],
     "flutter_mode": [4, 4, 4],
     "divergence_dynamic_pressure": [4042.0, 4042.0, 4042.0],
+    "units": {"length": "m", "mass": "kg", "time": "s", "angle": "rad",
+              "dynamic_pressure": "Pa", "velocity": "m/s", "density": "kg/m³", "parameters": {"k_theta": "N*m/rad"}},
 }
 """The sweep-jobs example's result (12 points, 4 modes); lists cut to the first three points."""
 
@@ -290,7 +294,8 @@ def _crossing(kind: str, direction: str, q: float, V: float, omega: float, f: fl
 
 
 # k_theta = 470 N·m/rad, matched sea-level flight: the store-pitch branch (13.18 Hz at q = 0)
-# flutters at 7.81 Hz, after a static divergence of the first lag root.
+# flutters at 7.81 Hz, after the static divergence of mode 1 (wing bending-torsion), whose
+# real root is tracked from the first lag root.
 _FLUTTER_NOMINAL = _crossing(
     "flutter", "destabilizing", 4977.8, 90.15, 49.097, 7.814, 0.081692, [1.8403e-15, 49.097], 0.0068341,
     {"kind": "structural", "mode": 2, "frequency_hz_at_q0": 13.182},
@@ -298,7 +303,7 @@ _FLUTTER_NOMINAL = _crossing(
      0.00015118, 2.8463e-05, 2.0688e-05, 2.0102e-06], [1, 3])
 _DIVERGENCE_NOMINAL = _crossing(
     "divergence", "destabilizing", 4042.0, 81.236, 0.0, 0.0, 0.0, [-1.1491e-15, 4.6096e-09], 0.0052342,
-    {"kind": "lag", "mode": None, "frequency_hz_at_q0": 0.00023343},
+    {"kind": "structural", "mode": 1, "frequency_hz_at_q0": 3.1862},
     [1.0, 0.011704, 0.018575, 0.0057448, 0.00036229, 0.00031002, 0.00011377, 0.00012533, 2.4671e-05, 1.4184e-06,
      2.8157e-05, 5.3343e-06, 3.9347e-06, 4.7703e-08], [1])
 

@@ -284,7 +284,7 @@ def _fictitious_dominated(entry: CachedModel, vals: np.ndarray, damping: str) ->
     """1-based actual-case modes whose (GM-weighted) content is mostly fictitious-mass basic modes."""
     import scipy.linalg as sla
 
-    fict = [i for i in entry.fictitious_modes]
+    fict = list(entry.fictitious_modes)
     if not fict:
         return set()
     GM, _GB, GK = _matrices(entry, vals, damping)
