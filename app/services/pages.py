@@ -191,6 +191,7 @@ def _plots_data(ctx: Context, principal: Principal, model_id: str, entry, defn: 
     from app import plots
     from app.schemas.stability import FlutterQuery, RootLocusQuery, SweepQuery
     from app.services import stability as stab
+    from app.services import stability_plots
 
     if not entry.names:
         return None
@@ -220,7 +221,7 @@ def _plots_data(ctx: Context, principal: Principal, model_id: str, entry, defn: 
             step = _nice(float(flight.get("q_range", [0.0, 0.0])[1]) / 5) or None
             try:
                 rl = RootLocusQuery(flight=flight, format="svg", symbol_every=step, omega_max=_locus_window(entry))
-                both = stab.locus_plots(ctx, principal.tenant_id, model_id, rl)   # one Eq. 14 search
+                both = stability_plots.locus_plots(ctx, principal.tenant_id, model_id, rl)   # one Eq. 14 search
                 figs["rl"], figs["vg"] = both["root_locus"], both["vg"]
             except (ValueError, FictusError, ValidationError) as exc:
                 figs["rl_error"] = figs["vg_error"] = getattr(exc, "detail", str(exc))
@@ -230,7 +231,7 @@ def _plots_data(ctx: Context, principal: Principal, model_id: str, entry, defn: 
                 try:
                     res = stab.sweep(ctx, principal.tenant_id, model_id,
                                      SweepQuery(parameters={name: pts.tolist()}, frequencies=False, flutter=fq))
-                    figs["flutter"] = stab.sweep_plot(res, "svg")       # q_F, q_D and f_F vs the parameter
+                    figs["flutter"] = stability_plots.sweep_plot(res, "svg")       # q_F, q_D and f_F vs the parameter
                     figs["divergence_found"] = any(x is not None for x in res["divergence_dynamic_pressure"])
                 except (ValueError, FictusError) as exc:
                     figs["flutter_error"] = getattr(exc, "detail", str(exc))

@@ -22,80 +22,10 @@ from app.schemas.stability import (
     SweepQuery,
     TimeResponseQuery,
 )
-from app.services.cache import LRUCache
 from app.services.context import Context
 from app.services.queries import CachedModel, load_reduced, values_matrix
 
 MAX_SYNC_FLUTTER_POINTS = 400
-
-_units = LRUCache(256)
-"""Units of a model's uploads per (tenant, model, build version): plot axes echo them."""
-
-
-def model_units(ctx: Context, tenant_id: str, model_id: str, entry: CachedModel) -> dict[str, Any]:
-    """The units recorded on upload (structure or modal basis, then the aero dataset), with the
-    plot quantities derived from them: ``dynamic_pressure``, ``velocity``, ``density``, ``length``, ``time``;
-    ``parameters`` maps each variation name to the units of its definition.
-
-    A quantity nobody declared is left out (axes then carry no unit rather
-    than a guessed one).
-    """
-    key = (tenant_id, model_id, entry.build_version)
-    hit = _units.get(key)
-    if hit is not None:
-        return hit
-    from app.db.models import AeroDataset, ModalBasis, Model, Structure
-
-    units: dict[str, Any] = {}
-    with ctx.db.session() as s:
-        row = s.get(Model, model_id)
-        defn = (row.definition or {}) if row is not None else {}
-        sources = [(Structure, defn.get("structure_id")), (ModalBasis, defn.get("modal_basis_id")),
-                   (AeroDataset, (defn.get("aero") or {}).get("dataset_id"))]
-        for table, ident in sources:
-            upload = s.get(table, ident) if ident else None
-            if upload is not None and upload.tenant_id == tenant_id:
-                units.update({k: str(v) for k, v in (upload.units or {}).items() if isinstance(v, str) and v})
-    length, time, mass, force = (units.get(k) for k in ("length", "time", "mass", "force"))
-    derived = {"velocity": f"{length}/{time}" if length and time else None,
-               "density": f"{mass}/{length}³" if mass and length else None,
-               "dynamic_pressure": f"{force}/{length}²" if force and length else None}
-    for k, v in derived.items():
-        if v and k not in units:
-            units[k] = v
-    units["parameters"] = {v["name"]: v["units"] for v in defn.get("variations") or []
-                           if v.get("name") and v.get("units")}
-    _units.put(key, units)
-    return units
-
-
-def divergence_branch(entry: CachedModel, vals: np.ndarray, damping: str, q_D: float) -> dict[str, Any]:
-    """The structural branch of a divergence at ``q_D``: the mode whose static stiffness vanishes.
-
-    At divergence the static aeroelastic stiffness ``GK_ba + q_D Q(0)``
-    (Eq. 14 at ``s = 0``, ``Q(0) = A0`` of Eq. 13) is singular; its null
-    vector is compared (``GM``-weighted) with the undamped modes of the
-    actual case (Eq. 23, ascending frequency, the numbering of the
-    root-locus branches) and the best-matching mode is named, 1-based.
-    """
-    import scipy.linalg as sla
-
-    GM, _GB, GK = _matrices(entry, vals, damping)
-    GM, GK = np.asarray(GM[0]), np.asarray(GK[0])
-    n = GK.shape[0]
-    K_bar = GK + q_D * np.asarray(entry.aero.rfa.A0)[:n, :n]
-    xi = np.linalg.svd(K_bar)[2][-1]
-    lam, chi = sla.eigh(0.5 * (GK + GK.T), 0.5 * (GM + GM.T))
-    corr = np.abs(chi.T @ GM @ xi)
-    j = int(np.argmax(corr))
-    return {"kind": "structural", "mode": j + 1, "frequency_hz_at_q0": float(np.sqrt(max(lam[j], 0.0))) / (2 * np.pi)}
-
-
-def _name_divergence(entry: CachedModel, vals: np.ndarray, damping: str, crossings: list[dict[str, Any]]) -> None:
-    """Divergence found on a lag-tracked real root is reported on its structural branch."""
-    for c in crossings:
-        if c["type"] == "divergence" and c["branch"]["kind"] != "structural":
-            c["branch"] = divergence_branch(entry, vals, damping, c["dynamic_pressure"])
 
 
 def _need_aero(entry: CachedModel) -> None:
@@ -221,7 +151,9 @@ def flutter(ctx: Context, tenant_id: str, model_id: str, body: FlutterQuery) -> 
     res = _solve_flutter(entry, body, vals)
     crossings = [crossing_out(c) for c in res.crossings]
     if body.loop == "open":
-        _name_divergence(entry, vals, body.damping, crossings)
+        from app.services.stability_plots import name_divergence
+
+        name_divergence(entry, vals, body.damping, crossings)
     first_f = next((c for c in crossings if c["type"] == "flutter" and c["direction"] == "destabilizing"), None)
     first_d = next((c for c in crossings if c["type"] == "divergence" and c["direction"] == "destabilizing"), None)
     return {
@@ -249,7 +181,9 @@ def root_locus(ctx: Context, tenant_id: str, model_id: str, body: RootLocusQuery
         raise InvalidInput("root loci come from the state-space model; use method 'state_space'", field="method")
     vals = values_matrix(entry, variation=body.variation)
     if body.format != "json":
-        return _locus_plots(ctx, tenant_id, model_id, entry, body, vals, (body.plot,))[body.plot]
+        from app.services.stability_plots import draw_locus
+
+        return draw_locus(ctx, tenant_id, model_id, entry, body, vals, (body.plot,))[body.plot]
     try:
         if body.loop == "closed":
             locus = _solve_flutter(entry, body, vals).root_locus
@@ -278,114 +212,6 @@ def root_locus(ctx: Context, tenant_id: str, model_id: str, body: RootLocusQuery
         "branches": branches,
         "unresolved_steps": int(locus.unresolved_steps),
     }
-
-
-def _fictitious_dominated(entry: CachedModel, vals: np.ndarray, damping: str) -> set[int]:
-    """1-based actual-case modes whose (GM-weighted) content is mostly fictitious-mass basic modes."""
-    import scipy.linalg as sla
-
-    fict = list(entry.fictitious_modes)
-    if not fict:
-        return set()
-    GM, _GB, GK = _matrices(entry, vals, damping)
-    GM, GK = np.asarray(GM[0]), np.asarray(GK[0])
-    _lam, chi = sla.eigh(0.5 * (GK + GK.T), 0.5 * (GM + GM.T))
-    share = np.einsum("im,ik,km->m", chi[fict], GM[np.ix_(fict, fict)], chi[fict])
-    return {int(m) + 1 for m in np.flatnonzero(share > 0.5)}
-
-
-def _flight_title(what: str, f: Flight, units: dict[str, str]) -> str:
-    from app.plots.figure import amount
-
-    q_u, v_u, r_u = units.get("dynamic_pressure", ""), units.get("velocity", ""), units.get("density", "")
-    if f.condition == "nonmatched":
-        cond = f"V = {amount(f.velocity, v_u)}, q = {amount(f.q_range[0])} … {amount(f.q_range[1], q_u)}"
-    elif f.V_range is not None:
-        cond = f"matched, ρ = {amount(f.density, r_u)}, V = {amount(f.V_range[0])} … {amount(f.V_range[1], v_u)}"
-    else:
-        cond = f"matched, ρ = {amount(f.density, r_u)}, q = {amount(f.q_range[0])} … {amount(f.q_range[1], q_u)}"
-    return f"{what}, {cond}"
-
-
-def locus_plots(ctx: Context, tenant_id: str, model_id: str, body: RootLocusQuery,
-                kinds: tuple[str, ...] = ("root_locus", "vg")) -> dict[str, bytes]:
-    """Several plots (``"root_locus"``, ``"vg"``) of one root-locus query from a single stability search."""
-    entry = load_reduced(ctx, tenant_id, model_id)
-    _need_aero(entry)
-    if body.method != "state_space":
-        raise InvalidInput("root loci come from the state-space model; use method 'state_space'", field="method")
-    return _locus_plots(ctx, tenant_id, model_id, entry, body, values_matrix(entry, variation=body.variation), kinds)
-
-
-def _locus_plots(ctx: Context, tenant_id: str, model_id: str, entry: CachedModel, body: RootLocusQuery,
-                 vals: np.ndarray, kinds: tuple[str, ...]) -> dict[str, bytes]:
-    """Root-locus and V-g/V-f plots of the query, with its flutter and divergence crossings marked.
-
-    Branches drawn: the structural modes of ``body.modes`` (default all but
-    the fictitious-mass-dominated ones unless ``include_fictitious``), lag
-    branches with ``include_lags``; the view is limited to ``omega_max``.
-    """
-    from app import plots
-    from app.plots.figure import quantity
-
-    units = model_units(ctx, tenant_id, model_id, entry)
-    q_u, v_u = units.get("dynamic_pressure", ""), units.get("velocity", "")
-    res = _solve_flutter(entry, body, vals)
-    locus = res.root_locus
-    crossings = [crossing_out(c) for c in res.crossings]
-    if body.loop == "open":
-        _name_divergence(entry, vals, body.damping, crossings)
-    hidden = set() if body.include_fictitious or body.modes is not None else _fictitious_dominated(
-        entry, vals, body.damping)
-    idx = [i for i, br in enumerate(locus.branches)
-           if (br.kind == "structural" and br.upper and br.mode not in hidden
-               and (body.modes is None or br.mode in body.modes))
-           or (body.include_lags and br.kind != "structural")]
-    if not idx:
-        raise InvalidInput(f"modes: no branch of modes {body.modes} in this model", field="modes")
-    labels = [str(locus.branches[i].mode) if locus.branches[i].kind == "structural" else locus.branches[i].kind
-              for i in idx]
-    flutter = [c for c in crossings if c["type"] == "flutter" and c["direction"] == "destabilizing"]
-    diverge = [c for c in crossings if c["type"] == "divergence" and c["direction"] == "destabilizing"]
-
-    def mode_of(c: dict[str, Any]) -> str | None:
-        return None if c["branch"]["mode"] is None else f"mode {c['branch']['mode']}"
-
-    out: dict[str, bytes] = {}
-    if "root_locus" in kinds:
-        out["root_locus"] = plots.root_locus_plot(
-            locus.q, locus.roots[:, idx], branch_labels=labels, symbol_every=body.symbol_every, q_unit=q_u,
-            flutter=[(c["dynamic_pressure"], c["omega_rad_s"], mode_of(c)) for c in flutter],
-            divergence=[(c["dynamic_pressure"], mode_of(c)) for c in diverge], omega_max=body.omega_max,
-            title=_flight_title("Root locus (Eq. 14)", body.flight, units), fmt=body.format)
-    if "vg" not in kinds:
-        return out
-    use_V = body.x_axis == "V" or (body.x_axis == "auto" and body.flight.condition == "matched")
-    V = np.broadcast_to(np.asarray(locus.V, dtype=float), locus.q.shape)
-    if use_V and not np.all(np.diff(V) > 0):
-        raise InvalidInput("x_axis: V is fixed in nonmatched flight; plot against q", field="x_axis")
-    x, key, xlabel = (V, "velocity", quantity("V", v_u)) if use_V else (locus.q, "dynamic_pressure", quantity("q", q_u))
-    roots = locus.roots[:, idx]
-    f_hz = locus.freq_hz[:, idx]
-    if body.omega_max is not None:
-        f_hz = np.where(np.abs(roots.imag) <= body.omega_max, f_hz, np.nan)
-        shown = np.flatnonzero(np.isfinite(f_hz).any(axis=0))   # branches that enter the window
-        if shown.size:
-            roots, f_hz, idx, labels = roots[:, shown], f_hz[:, shown], [idx[i] for i in shown], [labels[i] for i in shown]
-    if body.damping_measure == "g":
-        with np.errstate(divide="ignore", invalid="ignore"):
-            damp = np.where(np.abs(roots.imag) > 0, 2.0 * roots.real / np.abs(roots.imag), np.nan)
-        dlabel, side = "g = 2 Re(s)/|Im(s)| (NASTRAN, + unstable)", "above"
-    else:
-        damp, dlabel, side = locus.damping[:, idx], "damping ratio ζ = −Re(s)/|s|", "below"
-    damp = np.where(np.isnan(f_hz), np.nan, damp)
-    out["vg"] = plots.vg_plot(
-        x, f_hz, damp, xlabel=xlabel, branch_labels=[f"mode {lab}" if lab.isdigit() else lab for lab in labels],
-        crossings=[(c[key], c["frequency_hz"], f"flutter {c[key]:.4g}") for c in flutter],
-        divergence=[(c[key], f"divergence {c[key]:.4g}") for c in diverge],
-        damping_label=dlabel, unstable=side, title=_flight_title("V-g and V-f", body.flight, units),
-        fmt=body.format)
-    return out
 
 
 def state_space(ctx: Context, tenant_id: str, model_id: str, body: StateSpaceQuery) -> dict[str, Any] | bytes:
@@ -456,7 +282,7 @@ def sweep(ctx: Context, tenant_id: str, model_id: str, body: SweepQuery, *, sync
                 extra={"limit": limit, "job_endpoint": f"/v1/models/{model_id}/sweep-jobs"},
             )
     out: dict[str, Any] = {"model_id": model_id, "parameters": names, "shape": list(shape), "values": vals.tolist(),
-                           "all_parameters": entry.names, "units": model_units(ctx, tenant_id, model_id, entry)}
+                           "all_parameters": entry.names, "units": _model_units(ctx, tenant_id, model_id, entry)}
     if body.frequencies:
         sol = entry.solve(vals)
         m = sol.omega_a.shape[1] if body.n_modes is None else min(body.n_modes, sol.omega_a.shape[1])
@@ -542,63 +368,17 @@ def sweep_csv(result: dict[str, Any]) -> bytes:
     return ("\n".join(lines) + "\n").encode()
 
 
-def _log_spaced(v: np.ndarray) -> bool:
-    """Positive values spaced evenly in log (not in linear), or spanning more than a factor 20."""
-    v = np.asarray(v, dtype=float)
-    if v.size < 2 or not np.all(v > 0):
-        return False
-    if v.max() / v.min() > 20:
-        return True
-    if v.size < 3:
-        return False
-    d_lin, d_log = np.diff(v), np.diff(np.log(v))
-    geometric = np.ptp(d_log) <= 1e-4 * np.abs(d_log).max()
-    arithmetic = np.ptp(d_lin) <= 1e-4 * np.abs(d_lin).max()
-    return bool(geometric and not arithmetic)
-
-
-def _floats(values: list | None) -> np.ndarray:
-    return np.array([np.nan if x is None else x for x in values or []], dtype=float)
-
-
 def sweep_plot(result: dict[str, Any], fmt: str) -> bytes:
-    """The plot of a sweep result: flutter (and divergence) boundary, natural frequencies, or a 2-D map.
+    """The plot of a sweep result (see :func:`app.services.stability_plots.sweep_plot`)."""
+    from app.services import stability_plots
 
-    Units echo those recorded on upload (``result["units"]``); a parameter
-    whose values are log-spaced (or span more than a factor 20) gets a
-    logarithmic axis.
-    """
-    from app import plots
-    from app.plots.figure import quantity
+    return stability_plots.sweep_plot(result, fmt)
 
-    names = result["parameters"]
-    units = result.get("units") or {}
-    q_u = units.get("dynamic_pressure", "")
-    labels = [quantity(n, (units.get("parameters") or {}).get(n, "")) for n in names]
-    idx = [result["all_parameters"].index(n) for n in names]
-    vals = np.asarray(result["values"], dtype=float)
-    shape = tuple(result["shape"])
-    has_fl = "flutter_dynamic_pressure" in result
-    qf = _floats(result.get("flutter_dynamic_pressure"))
-    qd = _floats(result.get("divergence_dynamic_pressure")) if has_fl else None
-    freqs = np.asarray(result["frequency_hz"], dtype=float) if result.get("frequency_hz") else None
-    if len(names) == 1:
-        p = vals[:, idx[0]]
-        log_x = _log_spaced(p)
-        if has_fl:
-            return plots.flutter_boundary_plot(p, qf, omega_F_hz=_floats(result["flutter_frequency_hz"]), q_D=qd,
-                                               flutter_mode=result.get("flutter_mode"), natural_hz=freqs,
-                                               parameter_name=labels[0], log_x=log_x, q_unit=q_u, fmt=fmt)
-        return plots.frequencies_vs_parameter_plot(p, freqs, parameter_name=labels[0], log_x=log_x, fmt=fmt)
-    p1 = vals[:, idx[0]].reshape(shape)[:, 0]
-    p2 = vals[:, idx[1]].reshape(shape)[0, :]
-    div = None
-    if has_fl:
-        Z, zl, div = qf.reshape(shape), quantity("flutter q_F", q_u), qd.reshape(shape)
-    else:
-        Z, zl = freqs[:, 0].reshape(shape), quantity("f1", "Hz")
-    return plots.sweep_2d_plot(p1, p2, Z, names=labels, zlabel=zl, log_x=_log_spaced(p1), log_y=_log_spaced(p2),
-                               divergence=div, fmt=fmt)
+
+def _model_units(ctx: Context, tenant_id: str, model_id: str, entry: CachedModel) -> dict[str, Any]:
+    from app.services.stability_plots import model_units
+
+    return model_units(ctx, tenant_id, model_id, entry)
 
 
 def _state_space_loop(entry: CachedModel, body: StateSpaceQuery, vals: np.ndarray) -> dict[str, Any] | bytes:
@@ -711,30 +491,11 @@ def time_response(ctx: Context, tenant_id: str, model_id: str, body: TimeRespons
     delta = x_act @ C_a[:n_c].T
     names_y = [s.name or f"y{i + 1}" for i, s in enumerate(_sensor_specs(entry))]
     if body.format != "json":
-        from app import plots
-        from app.plots.figure import quantity
+        from app.services.stability_plots import time_plot
 
-        units = model_units(ctx, tenant_id, model_id, entry)
-        return plots.time_history_plot(t, [y, delta], labels=[names_y, [f"delta{i + 1}" for i in range(n_c)]],
-                                       ylabels=[_sensor_label(entry, units),
-                                                quantity("deflections δ", units.get("angle", ""))],
-                                       t_unit=units.get("time", "s"), fmt=body.format)
+        return time_plot(ctx, tenant_id, model_id, entry, t, y, delta, names_y, _sensor_specs(entry), body.format)
     return {"variation": dict(zip(entry.names, vals[0].tolist())), "loop": body.loop, "t": t,
             "outputs": names_y, "y": np.ascontiguousarray(y), "deflections": np.ascontiguousarray(delta)}
-
-
-def _sensor_label(entry: CachedModel, units: dict[str, Any]) -> str:
-    """Ordinate of the sensor panel: the unit of the sensors' kind when they share one (Eq. 10 rows)."""
-    from app.plots.figure import quantity
-
-    kinds = {s.kind for s in _sensor_specs(entry)}
-    if len(kinds) != 1:
-        return "sensors"
-    kind = kinds.pop()
-    length, time = units.get("length"), units.get("time")
-    unit = {"displacement": length or "", "velocity": f"{length}/{time}" if length and time else "",
-            "acceleration": f"{length}/{time}²" if length and time else ""}[kind]
-    return quantity(f"sensors ({kind})", unit)
 
 
 def _sensor_specs(entry: CachedModel):  # noqa: ANN202
