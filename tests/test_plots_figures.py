@@ -281,3 +281,31 @@ def test_time_history_axes_carry_units():
                                                ylabels=["sensors (displacement), m", "deflections δ, rad"]))
     assert [ax.get_ylabel() for ax in fig.axes] == ["sensors (displacement), m", "deflections δ, rad"]
     assert fig.axes[-1].get_xlabel() == "time t, s"
+
+
+# ---------------------------------------------------------------------------
+# the new arguments are checked like the others
+# ---------------------------------------------------------------------------
+_X = np.linspace(0.0, 1.0, 5)
+BAD = [
+    ("omega_max", lambda: plots.root_locus_plot(Q, locus(Q), omega_max=-1.0)),
+    ("zeta_rays", lambda: plots.root_locus_plot(Q, locus(Q), zeta_rays=(0.1, 1.5))),
+    (r"divergence\[0\]", lambda: plots.root_locus_plot(Q, locus(Q), divergence=[(1.0, 2.0, "x")])),
+    (r"flutter\[0\]", lambda: plots.root_locus_plot(Q, locus(Q), flutter=[1.0])),
+    (r"divergence\[0\]", lambda: plots.vg_plot(_X, _X, _X, divergence=[np.inf])),
+    ("unstable", lambda: plots.vg_plot(_X, _X, _X, unstable="left")),
+    ("q_D", lambda: plots.flutter_boundary_plot(_X, _X, q_D=_X[:3], parameter_name="p")),
+    ("flutter_mode", lambda: plots.flutter_boundary_plot(_X, _X, flutter_mode=[1, 2], parameter_name="p")),
+    ("flutter_mode", lambda: plots.flutter_boundary_plot(_X, _X, flutter_mode=[1.5] * 5, parameter_name="p")),
+    ("natural_hz", lambda: plots.flutter_boundary_plot(_X, _X, natural_hz=np.ones((4, 2)), parameter_name="p")),
+    ("divergence", lambda: plots.sweep_2d_plot(_X, _X[:3], np.ones((5, 3)), names=("a", "b"), zlabel="z",
+                                               divergence=np.ones((3, 5)))),
+    ("margins", lambda: plots.bode_plot(_X + 1.0, np.ones(5), loop=np.ones(5), margins={"gm": 1.0})),
+    ("loop", lambda: plots.bode_plot(_X + 1.0, np.ones(5), loop=np.ones(4))),
+]
+
+
+@pytest.mark.parametrize("name, call", BAD, ids=[f"{i}-{n}" for i, (n, _) in enumerate(BAD)])
+def test_new_arguments_raise_value_error_naming_the_argument(name, call):  # noqa: ANN001
+    with pytest.raises(ValueError, match=rf"^{name}:"):
+        call()

@@ -146,7 +146,8 @@ def root_locus_plot(q, roots, *, branch_labels=None, symbol_every=None, q_marks=
     heavy, with the unstable half-plane lightly shaded and rays of constant
     damping ratio ``ζ`` from the origin.  Flutter points (``s = i omega_F``)
     and divergence points (a real root through ``s = 0``) have their own
-    markers and legend entries.
+    markers and legend entries.  Without a ``title`` the figure is titled
+    ``"Root locus, q = q0 … q1 <q_unit>"``.
 
     Parameters
     ----------
@@ -189,7 +190,6 @@ def root_locus_plot(q, roots, *, branch_labels=None, symbol_every=None, q_marks=
     zeta_rays : sequence of float, optional
         Damping ratios of the constant-ζ rays, each in (0, 1); empty for none.
     {output}
-        Default title ``"Root locus, q = q0 … q1 <q_unit>"``.
 
     Returns
     -------
