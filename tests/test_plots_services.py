@@ -80,6 +80,10 @@ def test_root_locus_mode_window_hides_fictitious_and_lag_branches_by_default(cli
     assert ax.get_xlabel() == "Re(s), rad/s"
     r = client.post(f"/v1/models/{mid}/root-locus", json={**body, "modes": [0]})
     assert r.status_code == 422 and "modes" in r.text
+    r = client.post(f"/v1/models/{mid}/root-locus", json={**body, "plot": "vg", "x_axis": "V"})
+    assert r.status_code == 422 and r.json()["field"] == "x_axis"      # V is fixed in nonmatched flight
+    r = client.post(f"/v1/models/{mid}/root-locus", json={**body, "modes": [99]})
+    assert r.status_code == 422 and r.json()["field"] == "modes"
 
 
 def test_root_locus_and_vg_mark_the_services_divergence(ctx, aero_model):  # noqa: ANN001
