@@ -199,6 +199,7 @@ def _plots_data(ctx: Context, principal: Principal, model_id: str, entry: Cached
     from app import plots
     from app.schemas.stability import FlutterQuery, RootLocusQuery, SweepQuery
     from app.services import stability as stab
+    from app.services import stability_plots
 
     if not entry.names:
         return None
@@ -224,25 +225,24 @@ def _plots_data(ctx: Context, principal: Principal, model_id: str, entry: Cached
                 figs["freq_error"] = str(exc)
         if entry.aero is not None:
             fq = FlutterQuery(flight=flight)
+            # Symbols every fifth of the q range, as in the paper's Figs. 7-8.
+            step = _nice(float(flight.get("q_range", [0.0, 0.0])[1]) / 5) or None
             try:
-                # Symbols every fifth of the q range, as in the paper's Figs. 7-8.
-                step = _nice(float(flight.get("q_range", [0.0, 0.0])[1]) / 5) or None
-                rl = RootLocusQuery(flight=flight, format="svg", symbol_every=step)
-                figs["rl"] = stab.root_locus(ctx, principal.tenant_id, model_id, rl)
+                rl = RootLocusQuery(flight=flight, format="svg", symbol_every=step, omega_max=_locus_window(entry))
+                both = stability_plots.locus_plots(ctx, principal.tenant_id, model_id, rl)   # one Eq. 14 search
+                figs["rl"], figs["vg"] = both["root_locus"], both["vg"]
             except (ValueError, FictusError, ValidationError) as exc:
-                figs["rl_error"] = str(exc)
+                figs["rl_error"] = figs["vg_error"] = getattr(exc, "detail", str(exc))
             if grid is not None:
                 spacing = np.geomspace if log_x else np.linspace
                 pts = spacing(grid[0], grid[-1], N_FLUTTER_POINTS)
                 try:
                     res = stab.sweep(ctx, principal.tenant_id, model_id,
                                      SweepQuery(parameters={name: pts.tolist()}, frequencies=False, flutter=fq))
-                    qf = np.array([np.nan if x is None else x for x in res["flutter_dynamic_pressure"]], dtype=float)
-                    wf = np.array([np.nan if x is None else x for x in res["flutter_frequency_hz"]], dtype=float)
-                    figs["flutter"] = plots.flutter_boundary_plot(pts, qf, omega_F_hz=wf, parameter_name=label,
-                                                                  log_x=log_x)
+                    figs["flutter"] = stability_plots.sweep_plot(res, "svg")       # q_F, q_D and f_F vs the parameter
+                    figs["divergence_found"] = any(x is not None for x in res["divergence_dynamic_pressure"])
                 except (ValueError, FictusError) as exc:
-                    figs["flutter_error"] = str(exc)
+                    figs["flutter_error"] = getattr(exc, "detail", str(exc))
         _plots.put(key, figs)
     return {
         "name": name,
@@ -251,8 +251,19 @@ def _plots_data(ctx: Context, principal: Principal, model_id: str, entry: Cached
         "flight": _flight_text(flight) if entry.aero is not None else None,
         "freq": {"svg": figs.get("freq"), "error": range_err or figs.get("freq_error")},
         "rl": {"svg": figs.get("rl"), "error": figs.get("rl_error")},
+        "vg": {"svg": figs.get("vg"), "error": figs.get("vg_error")},
+        "divergence_found": figs.get("divergence_found", False),
         "flutter": {"svg": figs.get("flutter"), "error": range_err or figs.get("flutter_error")},
     }
+
+
+def _locus_window(entry) -> float | None:  # noqa: ANN001
+    """Frequency window of the page's root locus: the lowest four elastic modes the default flight
+    range is chosen for (see :func:`_default_flight`), with a quarter to spare (rad/s)."""
+    omega_b = np.asarray(entry.reduced.omega_b, dtype=float)
+    fict = set(entry.fictitious_modes)
+    elastic = [w for i, w in enumerate(omega_b) if i not in fict and w > 1e-6 * max(omega_b.max(), 1e-300)][:4]
+    return 1.25 * float(max(elastic)) if elastic else None
 
 
 def _flight_text(f: dict[str, Any]) -> str:
@@ -318,7 +329,7 @@ def _results(ctx: Context, principal: Principal, model_id: str, entry: CachedMod
                 fl = stab.flutter(ctx, principal.tenant_id, model_id,
                                   FlutterQuery(variation=variation, flight=flight, method=method))
                 res["flutter"] = {**fl, "flight": _flight_text(flight), "first": fl.get("flutter"),
-                                  "spurious": fl.get("spurious")}
+                                  "first_divergence": fl.get("divergence"), "spurious": fl.get("spurious")}
             except (FictusError, ValidationError) as exc:
                 res["flutter_error"] = getattr(exc, "detail", str(exc))
     return res

@@ -159,6 +159,10 @@ def flutter(ctx: Context, tenant_id: str, model_id: str, body: FlutterQuery) -> 
     vals = values_matrix(entry, variation=body.variation)
     res = _solve_flutter(entry, body, vals)
     crossings = [crossing_out(c) for c in res.crossings]
+    if body.loop == "open":
+        from app.services.stability_plots import name_divergence
+
+        name_divergence(entry, vals, body.damping, crossings)
     first_f = next((c for c in crossings if c["type"] == "flutter" and c["direction"] == "destabilizing"), None)
     first_d = next((c for c in crossings if c["type"] == "divergence" and c["direction"] == "destabilizing"), None)
     return {
@@ -185,6 +189,10 @@ def root_locus(ctx: Context, tenant_id: str, model_id: str, body: RootLocusQuery
     if body.method != "state_space":
         raise InvalidInput("root loci come from the state-space model; use method 'state_space'", field="method")
     vals = values_matrix(entry, variation=body.variation)
+    if body.format != "json":
+        from app.services.stability_plots import draw_locus
+
+        return draw_locus(ctx, tenant_id, model_id, entry, body, vals, (body.plot,))[body.plot]
     try:
         if body.loop == "closed":
             locus = _solve_flutter(entry, body, vals).root_locus
@@ -205,23 +213,14 @@ def root_locus(ctx: Context, tenant_id: str, model_id: str, body: RootLocusQuery
             "frequency_hz": locus.freq_hz[:, i].tolist(),
             "damping_ratio": locus.damping[:, i].tolist(),
         })
-    if body.format == "json":
-        return {
-            "model_id": model_id,
-            "variation": dict(zip(entry.names, vals[0].tolist())),
-            "dynamic_pressure": locus.q.tolist(),
-            "velocity": np.broadcast_to(locus.V, locus.q.shape).tolist(),
-            "branches": branches,
-            "unresolved_steps": int(locus.unresolved_steps),
-        }
-    from app import plots
-
-    labels = [str(b["mode"]) if b["mode"] is not None else "lag" for b in branches]
-    if body.plot == "root_locus":
-        return plots.root_locus_plot(locus.q, locus.roots[:, idx], branch_labels=labels, symbol_every=body.symbol_every,
-                                     fmt=body.format)
-    return plots.vg_plot(locus.q, locus.freq_hz[:, idx], locus.damping[:, idx], xlabel="q", branch_labels=labels,
-                         fmt=body.format)
+    return {
+        "model_id": model_id,
+        "variation": dict(zip(entry.names, vals[0].tolist())),
+        "dynamic_pressure": locus.q.tolist(),
+        "velocity": np.broadcast_to(locus.V, locus.q.shape).tolist(),
+        "branches": branches,
+        "unresolved_steps": int(locus.unresolved_steps),
+    }
 
 
 def state_space(ctx: Context, tenant_id: str, model_id: str, body: StateSpaceQuery) -> dict[str, Any] | bytes:
@@ -292,7 +291,7 @@ def sweep(ctx: Context, tenant_id: str, model_id: str, body: SweepQuery, *, sync
                 extra={"limit": limit, "job_endpoint": f"/v1/models/{model_id}/sweep-jobs"},
             )
     out: dict[str, Any] = {"model_id": model_id, "parameters": names, "shape": list(shape), "values": vals.tolist(),
-                           "all_parameters": entry.names}
+                           "all_parameters": entry.names, "units": _model_units(ctx, tenant_id, model_id, entry)}
     out.update(sweep_points_json(sweep_points(ctx, entry, vals, frequencies=body.frequencies, n_modes=body.n_modes,
                                               flutter=body.flutter, progress=progress)))
     return out
@@ -405,30 +404,16 @@ def sweep_csv(result: dict[str, Any]) -> bytes:
 
 
 def sweep_plot(result: dict[str, Any], fmt: str) -> bytes:
-    from app import plots
+    """The plot of a sweep result (see :func:`app.services.stability_plots.sweep_plot`)."""
+    from app.services import stability_plots
 
-    names = result["parameters"]
-    idx = [result["all_parameters"].index(n) for n in names]
-    vals = np.asarray(result["values"], dtype=float)
-    shape = tuple(result["shape"])
-    has_fl = "flutter_dynamic_pressure" in result
-    qf = np.array([np.nan if x is None else x for x in result.get("flutter_dynamic_pressure", [])], dtype=float)
-    if len(names) == 1:
-        p = vals[:, idx[0]]
-        # Stiffness studies span decades (the paper's -97 %...+2000 %): log axis when positive and wide.
-        log_x = bool((p > 0).all() and p.max() / p.min() > 20)
-        if has_fl:
-            wf = np.array([np.nan if x is None else x for x in result["flutter_frequency_hz"]], dtype=float)
-            return plots.flutter_boundary_plot(p, qf, omega_F_hz=wf, parameter_name=names[0], log_x=log_x, fmt=fmt)
-        return plots.frequencies_vs_parameter_plot(p, np.asarray(result["frequency_hz"]), parameter_name=names[0],
-                                                   log_x=log_x, fmt=fmt)
-    p1 = vals[:, idx[0]].reshape(shape)[:, 0]
-    p2 = vals[:, idx[1]].reshape(shape)[0, :]
-    if has_fl:
-        Z, zl = qf.reshape(shape), "flutter q"
-    else:
-        Z, zl = np.asarray(result["frequency_hz"])[:, 0].reshape(shape), "f1 (Hz)"
-    return plots.sweep_2d_plot(p1, p2, Z, names=names, zlabel=zl, fmt=fmt)
+    return stability_plots.sweep_plot(result, fmt)
+
+
+def _model_units(ctx: Context, tenant_id: str, model_id: str, entry: CachedModel) -> dict[str, Any]:
+    from app.services.stability_plots import model_units
+
+    return model_units(ctx, tenant_id, model_id, entry)
 
 
 def _state_space_loop(entry: CachedModel, body: StateSpaceQuery, vals: np.ndarray) -> dict[str, Any] | bytes:
@@ -491,7 +476,8 @@ def frequency_response(ctx: Context, tenant_id: str, model_id: str, body: Freque
 
         cols = [(i, j) for i in range(H.shape[1]) for j in range(len(acts))]
         labels = [f"{names_y[i]}/{names_u[j]}" for i, j in cols]
-        return plots.bode_plot(omega, np.stack([H[:, i, j] for i, j in cols], axis=1), labels=labels, fmt=body.format)
+        return plots.bode_plot(omega, np.stack([H[:, i, j] for i, j in cols], axis=1), labels=labels,
+                               loop=L if margins is not None else None, margins=margins, fmt=body.format)
     return {"variation": dict(zip(entry.names, vals[0].tolist())), "omega_rad_s": omega, "outputs": names_y,
             "inputs": names_u, "magnitude_db": np.ascontiguousarray(20 * np.log10(np.maximum(np.abs(H), 1e-300))),
             "phase_deg": np.ascontiguousarray(np.degrees(np.unwrap(np.angle(H), axis=0))),
@@ -540,10 +526,9 @@ def time_response(ctx: Context, tenant_id: str, model_id: str, body: TimeRespons
     delta = x_act @ C_a[:n_c].T
     names_y = [s.name or f"y{i + 1}" for i, s in enumerate(_sensor_specs(entry))]
     if body.format != "json":
-        from app import plots
+        from app.services.stability_plots import time_plot
 
-        return plots.time_history_plot(t, [y, delta], labels=[names_y, [f"delta{i + 1}" for i in range(n_c)]],
-                                       ylabels=["sensors", "deflections"], fmt=body.format)
+        return time_plot(ctx, tenant_id, model_id, entry, t, y, delta, names_y, _sensor_specs(entry), body.format)
     return {"variation": dict(zip(entry.names, vals[0].tolist())), "loop": body.loop, "t": t,
             "outputs": names_y, "y": np.ascontiguousarray(y), "deflections": np.ascontiguousarray(delta)}
 
