@@ -4,19 +4,31 @@ The lowest fictitious-mass modes of Eq. 1 are found by shift-invert Lanczos,
 which needs repeated solves with ``K - sigma (M + M_f)``.  This module hides
 the choice of the sparse direct solver behind one small interface:
 
-* ``"pardiso"`` - Intel MKL PARDISO through :mod:`pypardiso`, real symmetric
-  indefinite (``mtype=-2``) factorization of the upper triangle.  Available
-  only when :mod:`pypardiso` imports and finds the MKL runtime.
+* ``"pardiso"`` - Intel MKL PARDISO through :mod:`pypardiso`: Cholesky
+  (``mtype=2``) or Bunch-Kaufman (``mtype=-2``) factorization of the upper
+  triangle, METIS ordering.  Available only when :mod:`pypardiso` imports
+  and finds the MKL runtime.
+* ``"cholmod"`` - SuiteSparse CHOLMOD (supernodal Cholesky, METIS/AMD
+  ordering) through :mod:`sksparse_minimal`, for positive definite matrices
+  only.  Its wheel bundles the reference BLAS; when the MKL runtime of
+  pypardiso is present it is loaded first, globally, so that CHOLMOD's dense
+  supernode kernels (``dgemm``, ``dsyrk``, ``dtrsm``, ``dpotrf``) run on MKL
+  (about twice as fast on a 10^5-DOF shell).
 * ``"splu"`` - SciPy's SuperLU with ``permc_spec="MMD_AT_PLUS_A"`` (a
   symmetric ordering), always available; the fallback.
 
-``"auto"`` picks ``"pardiso"`` when available, else ``"splu"``.
+``"auto"`` picks the first available of ``"pardiso"``, ``"cholmod"`` (only
+for a matrix declared positive definite) and ``"splu"``.  Both optional
+backends install with the project's ``fast`` extra.
 """
 
 from __future__ import annotations
 
 import ctypes
 import functools
+import glob
+import os
+import sys
 from typing import Callable
 
 import numpy as np
@@ -30,7 +42,7 @@ __all__ = [
     "shift_invert_operator",
 ]
 
-_BACKENDS = ("pardiso", "splu")
+_BACKENDS = ("pardiso", "cholmod", "splu")
 
 
 @functools.lru_cache(maxsize=1)
@@ -49,14 +61,33 @@ def _pardiso_class():
     return PyPardisoSolver
 
 
+@functools.lru_cache(maxsize=1)
+def _cholmod_class():
+    """``sksparse_minimal.SparseCholesky``, or ``None`` when it is not installed."""
+    # Global symbols are searched before an extension's own dependencies, so
+    # MKL's BLAS, once loaded with RTLD_GLOBAL, replaces the reference BLAS
+    # bundled with the CHOLMOD wheel (same Fortran LP64 interface).
+    for path in sorted(glob.glob(os.path.join(sys.prefix, "lib", "libmkl_rt.so*")), key=len):
+        try:
+            ctypes.CDLL(path, mode=ctypes.RTLD_GLOBAL)
+            break
+        except OSError:
+            continue
+    try:
+        from sksparse_minimal import SparseCholesky
+    except Exception:  # ImportError, or OSError from its bundled libraries
+        return None
+    return SparseCholesky
+
+
 def available_backends() -> list[str]:
     """Names of the factorization backends usable in this process.
 
     Returns
     -------
     list of str
-        Subset of ``["pardiso", "splu"]``, preferred first; ``"splu"`` is
-        always present.
+        Subset of ``["pardiso", "cholmod", "splu"]``, preferred first;
+        ``"splu"`` is always present.
 
     Examples
     --------
@@ -66,6 +97,8 @@ def available_backends() -> list[str]:
     names = []
     if _pardiso_class() is not None:
         names.append("pardiso")
+    if _cholmod_class() is not None:
+        names.append("cholmod")
     names.append("splu")
     return names
 
@@ -165,6 +198,20 @@ class _PardisoFactorization(Factorization):
         # shifts very close to a rigid-body eigenvalue; -2 is Bunch-Kaufman.
         self._mtype = 2 if positive_definite else -2
         self._solver = cls(mtype=self._mtype)
+        iparm = self._solver.iparm
+        # Explicit parameters instead of MKL's defaults (iparm[0] = 0), which
+        # run two steps of iterative refinement on every solve: that tripled
+        # the cost of each Lanczos step for no gain with an exact Cholesky
+        # factor.  iparm[7] = 0 refines only when pivots were perturbed
+        # (possible with mtype -2).
+        iparm[:] = 0
+        iparm[0] = 1    # user-supplied iparm
+        iparm[1] = 2    # METIS nested-dissection ordering
+        iparm[7] = 0    # iterative refinement only after pivot perturbation
+        iparm[9] = 8    # pivot perturbation 1e-8 (symmetric indefinite default)
+        iparm[10] = 0   # no scaling, symmetric default
+        iparm[12] = 0   # no weighted matching, symmetric default
+        iparm[34] = 0   # one-based ia/ja
         n = A.shape[0]
         # PARDISO needs every diagonal entry stored for symmetric types, even
         # a zero one; sparse addition would drop explicit zeros, so the
@@ -236,15 +283,46 @@ class _PardisoFactorization(Factorization):
         self.close()
 
 
-def _resolve_backend(backend: str) -> str:
+class _CholmodFactorization(Factorization):
+    """CHOLMOD supernodal Cholesky ``P A P^T = L L^T`` of a positive definite matrix."""
+
+    backend = "cholmod"
+
+    def __init__(self, A: sp.csc_matrix) -> None:
+        super().__init__(A.shape)
+        # CHOLMOD reads the lower triangle only; passing just that halves the copy.
+        L = sp.tril(A, format="csc")
+        L.sort_indices()
+        try:
+            self._chol = _cholmod_class()(L)
+        except ValueError as exc:  # "Matrix is not positive definite!"
+            raise ValueError(f"A: matrix is not positive definite (CHOLMOD: {exc})") from None
+
+    def _solve(self, b: np.ndarray) -> np.ndarray:
+        if self._chol is None:
+            raise ValueError("factorization: already closed")
+        if b.ndim == 2 and b.shape[1] == 0:
+            return np.zeros_like(b)
+        return self._chol.solve_A(np.ascontiguousarray(b))
+
+    def close(self) -> None:
+        self._chol = None
+
+
+def _resolve_backend(backend: str, positive_definite: bool) -> str:
     if not isinstance(backend, str):
         raise ValueError(f"backend: expected a string, got {type(backend).__name__}")
     if backend == "auto":
-        return available_backends()[0]
+        names = available_backends()
+        return next(b for b in names if positive_definite or b != "cholmod")
     if backend not in _BACKENDS:
-        raise ValueError(f"backend: unknown backend {backend!r}; choose from 'auto', 'pardiso', 'splu'")
+        raise ValueError(
+            f"backend: unknown backend {backend!r}; choose from 'auto', 'pardiso', 'cholmod', 'splu'")
     if backend not in available_backends():
         raise ValueError(f"backend: {backend!r} is not available in this environment")
+    if backend == "cholmod" and not positive_definite:
+        raise ValueError("backend: 'cholmod' factorizes positive definite matrices only "
+                         "(declare positive_definite=True or choose 'pardiso'/'splu')")
     return backend
 
 
@@ -256,13 +334,15 @@ def factorize(A, backend: str = "auto", *, positive_definite: bool = False) -> F
     A : scipy.sparse matrix, shape (n, n)
         Symmetric matrix (only its upper triangle is read by ``"pardiso"``);
         it may be indefinite but must be nonsingular.
-    backend : {"auto", "pardiso", "splu"}
-        Solver; ``"auto"`` prefers PARDISO and falls back to SuperLU.
+    backend : {"auto", "pardiso", "cholmod", "splu"}
+        Solver; ``"auto"`` prefers PARDISO, then CHOLMOD (positive definite
+        only), and falls back to SuperLU.
     positive_definite : bool
         Promise that ``A`` is positive definite; PARDISO then uses a
         Cholesky factorization (no pivot perturbation) and raises
-        ``ValueError`` if the promise is broken; SuperLU keeps diagonal
-        pivots (symmetric fill-reducing order), which is stable only then.
+        ``ValueError`` if the promise is broken, as CHOLMOD does (it accepts
+        only such matrices); SuperLU keeps diagonal pivots (symmetric
+        fill-reducing order), which is stable only then.
 
     Returns
     -------
@@ -283,7 +363,7 @@ def factorize(A, backend: str = "auto", *, positive_definite: bool = False) -> F
     >>> np.allclose(f.solve(np.ones(3)), [0.5, 1 / 3, 0.25])
     True
     """
-    name = _resolve_backend(backend)
+    name = _resolve_backend(backend, bool(positive_definite))
     if not sp.issparse(A):
         raise ValueError("A: expected a scipy.sparse matrix")
     if A.ndim != 2 or A.shape[0] != A.shape[1] or A.shape[0] == 0:
@@ -293,6 +373,8 @@ def factorize(A, backend: str = "auto", *, positive_definite: bool = False) -> F
         raise ValueError("A: contains NaN or infinite entries")
     if name == "pardiso":
         return _PardisoFactorization(A.tocsr(), bool(positive_definite))
+    if name == "cholmod":
+        return _CholmodFactorization(A.tocsc())
     return _SpluFactorization(A.tocsc(), bool(positive_definite))
 
 
@@ -308,7 +390,7 @@ def shift_invert_operator(K, M, sigma: float, backend: str = "auto", *,
     sigma : float
         Shift; it must not be an eigenvalue of ``(K, M)``.  A small negative
         shift makes ``K - sigma M`` positive definite for free-free models.
-    backend : {"auto", "pardiso", "splu"}
+    backend : {"auto", "pardiso", "cholmod", "splu"}
         Factorization backend.
     positive_definite : bool
         Passed to :func:`factorize` (true for ``sigma < 0`` with ``K``, ``M``

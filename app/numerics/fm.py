@@ -41,6 +41,7 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from threadpoolctl import threadpool_limits
 
 from app.numerics.factor import shift_invert_operator
 from app.numerics.fm_estimate import EnergyNorm, basic_conditioning, energy_norm, frequency_error
@@ -84,6 +85,12 @@ ERROR_THRESHOLD = 0.002
 #: Basic transformations whose round-off exceeds this fraction of the lowest
 #: elastic FM eigenvalue are refused (``basic_conditioning``).
 BASIC_CONDITIONING_MAX = 1e-6
+#: BLAS/OpenMP threads per pool during the Lanczos iteration.  The
+#: factorization runs with the process setting; the iteration alternates
+#: memory-bound triangular solves (MKL/OpenMP pool) with ARPACK's
+#: orthogonalization (OpenBLAS pool), and two pools of spinning threads on
+#: a 2-core machine cost 2.6-5x.
+LANCZOS_THREADS = 1
 _FORMAT = "fictus.reduced_model/2"
 
 
@@ -254,20 +261,26 @@ def _lanczos_modes(K, B, n_f, sigma, backend, tol):
     v0 = np.random.default_rng(12345).standard_normal(n)
     ncv = min(n, max(2 * n_f + 1, n_f + 20))
     try:
-        for attempt in range(2):
-            try:
-                lam, V = spla.eigsh(K, k=n_f, M=B, sigma=sigma, which="LM", OPinv=op,
-                                    tol=tol, v0=v0, ncv=ncv, maxiter=max(1000, 20 * n_f))
-                break
-            except spla.ArpackNoConvergence:
-                if attempt == 1 or ncv >= n:
-                    raise
-                ncv = min(n, 2 * ncv)
+        with threadpool_limits(limits=LANCZOS_THREADS):
+            lam, V = _arpack(K, B, n_f, sigma, op, tol, v0, ncv)
     finally:
         n_solves = fac.n_solves
         name = fac.backend
         fac.close()
     return lam, V, n_solves, name
+
+
+def _arpack(K, B, n_f, sigma, op, tol, v0, ncv):
+    n = K.shape[0]
+    for attempt in range(2):
+        try:
+            return spla.eigsh(K, k=n_f, M=B, sigma=sigma, which="LM", OPinv=op,
+                              tol=tol, v0=v0, ncv=ncv, maxiter=max(1000, 20 * n_f))
+        except spla.ArpackNoConvergence:
+            if attempt == 1 or ncv >= n:
+                raise
+            ncv = min(n, 2 * ncv)
+    raise AssertionError("unreachable")  # pragma: no cover
 
 
 def fictitious_mass_modes(K, M, Mf, n_f: int, *, sigma: float | None = None,
@@ -299,8 +312,9 @@ def fictitious_mass_modes(K, M, Mf, n_f: int, *, sigma: float | None = None,
         that run finds rigid-body modes, the sparse path is repeated once with
         ``sigma = -0.5 * lowest elastic eigenvalue`` (otherwise the elastic
         modes lose ~4 digits to the dominant rigid-body part of the operator).
-    backend : {"auto", "pardiso", "splu"}
-        Factorization backend of the sparse path.
+    backend : {"auto", "pardiso", "cholmod", "splu"}
+        Factorization backend of the sparse path
+        (:func:`app.numerics.factor.factorize`).
     tol : float
         ARPACK relative tolerance (0 means machine precision).
 

@@ -248,7 +248,7 @@ class ModelCreate(BaseModel):
     )
     damping: float | list[float] = Field(0.01, description="Modal damping ratio ζ (scalar or one per mode).")
     error_threshold: float | None = Field(None, gt=0, description="Relative residual above which a mode is flagged.")
-    backend: Literal["auto", "pardiso", "splu"] = "auto"
+    backend: Literal["auto", "pardiso", "cholmod", "splu"] = "auto"
     aero: AeroSpec | None = Field(None, description="Unsteady aerodynamics: projected to the basic modes (Eq. 12) and fitted (Eq. 13).")
     control: ControlSpec | None = Field(None, description="Actuators, sensors and control law for closed-loop queries.")
 

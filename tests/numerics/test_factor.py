@@ -33,6 +33,11 @@ def test_splu_always_available():
 def test_backend_solves_spd(backend, positive_definite):
     A = _spd(3000, seed=1)
     rng = np.random.default_rng(2)
+    if backend == "cholmod" and not positive_definite:
+        # Cholesky only: refusing an undeclared matrix beats an unstable LDL^T
+        with pytest.raises(ValueError, match="positive definite"):
+            factorize(A, backend=backend, positive_definite=False)
+        return
     f = factorize(A, backend=backend, positive_definite=positive_definite)
     assert f.backend == backend
     b = rng.standard_normal(A.shape[0])
@@ -49,9 +54,12 @@ def test_backend_solves_spd(backend, positive_definite):
 @pytest.mark.parametrize("backend", available_backends())
 def test_solves_do_not_refactorize(backend, monkeypatch):
     A = _spd(500, seed=10)
-    f = factorize(A, backend=backend)
+    f = factorize(A, backend=backend, positive_definite=backend == "cholmod")
     events = []
-    if backend == "pardiso":
+    if backend == "cholmod":
+        monkeypatch.setattr(factor, "_cholmod_class", lambda: events.append("cholmod"))
+        expected = []
+    elif backend == "pardiso":
         real_call = f._call
         monkeypatch.setattr(f, "_call", lambda phase, b: (events.append(phase), real_call(phase, b))[1])
         expected = [33] * 5  # PARDISO phase 33 = solve only (12/13 would refactorize)
@@ -68,6 +76,11 @@ def test_solves_do_not_refactorize(backend, monkeypatch):
 def test_backend_solves_indefinite(backend):
     A = (_spd(1500, seed=3) - 4.0 * sp.identity(1500)).tocsr()
     b = np.random.default_rng(4).standard_normal(1500)
+    if backend == "cholmod":
+        # even when wrongly declared positive definite, CHOLMOD refuses it
+        with pytest.raises(ValueError, match="not positive definite"):
+            factorize(A, backend=backend, positive_definite=True)
+        return
     x = factorize(A, backend=backend).solve(b)
     # pivoted LDL^T / LU of a moderately conditioned indefinite matrix
     assert _relres(A, x, b) < 1e-8
@@ -80,8 +93,8 @@ def test_two_factorizations_are_independent(backend):
     A1 = _spd(800, seed=5)
     A2 = (_spd(800, seed=6) * 3.0).tocsr()
     b = np.ones(800)
-    f1 = factorize(A1, backend=backend)
-    f2 = factorize(A2, backend=backend)
+    f1 = factorize(A1, backend=backend, positive_definite=True)
+    f2 = factorize(A2, backend=backend, positive_definite=True)
     assert _relres(A1, f1.solve(b), b) < 1e-10
     assert _relres(A2, f2.solve(b), b) < 1e-10
     f2.close()
@@ -90,6 +103,7 @@ def test_two_factorizations_are_independent(backend):
 
 def test_auto_falls_back_to_splu(monkeypatch):
     monkeypatch.setattr(factor, "_pardiso_class", lambda: None)
+    monkeypatch.setattr(factor, "_cholmod_class", lambda: None)
     assert available_backends() == ["splu"]
     A = _spd(200, seed=7)
     f = factorize(A, backend="auto")
@@ -103,6 +117,15 @@ def test_auto_falls_back_to_splu(monkeypatch):
 def test_auto_prefers_pardiso_when_present():
     A = _spd(100, seed=8)
     assert factorize(A).backend == available_backends()[0]
+
+
+@pytest.mark.skipif("cholmod" not in available_backends(), reason="sksparse-minimal not installed")
+def test_auto_uses_cholmod_only_for_positive_definite(monkeypatch):
+    monkeypatch.setattr(factor, "_pardiso_class", lambda: None)
+    assert available_backends() == ["cholmod", "splu"]
+    A = _spd(300, seed=11)
+    assert factorize(A, positive_definite=True).backend == "cholmod"
+    assert factorize(A).backend == "splu"
 
 
 def test_shift_invert_operator():
@@ -119,13 +142,74 @@ def test_shift_invert_operator():
 
 @pytest.mark.parametrize("backend", available_backends())
 def test_singular_or_bad_input_raises(backend):
+    pd = backend == "cholmod"
     with pytest.raises(ValueError, match="A"):
-        factorize(sp.csr_matrix(np.ones((2, 3))), backend=backend)
+        factorize(sp.csr_matrix(np.ones((2, 3))), backend=backend, positive_definite=pd)
     bad = sp.csr_matrix(np.array([[1.0, np.nan], [np.nan, 1.0]]))
     with pytest.raises(ValueError, match="NaN"):
-        factorize(bad, backend=backend)
+        factorize(bad, backend=backend, positive_definite=pd)
     with pytest.raises(ValueError, match="backend"):
         factorize(_spd(10, 1), backend="umfpack")
-    f = factorize(_spd(10, 1), backend=backend)
+    f = factorize(_spd(10, 1), backend=backend, positive_definite=True)
     with pytest.raises(ValueError, match="b"):
         f.solve(np.ones(11))
+
+
+def _mesh_cases():
+    from app.examples.meshes import hex_brick, shell_tube
+
+    # just above the dense limit of fictitious_mass_modes, so Lanczos runs
+    return [("shell", shell_tube(16, 24)), ("brick", hex_brick(9))]
+
+
+@pytest.mark.parametrize("backend", [b for b in available_backends() if b != "splu"])
+@pytest.mark.parametrize("case", range(2), ids=["shell", "brick"])
+def test_backends_give_superlu_modes_on_fe_meshes(backend, case):
+    """Same Lanczos modes from every backend as from SuperLU (free-free, singular M).
+
+    The tube has massless rotations (singular ``M``) and six rigid-body
+    modes: the negative default shift keeps ``K - sigma M`` definite.
+    Frequencies agree to 1e-9 relative (both are exact factorizations; ARPACK
+    at machine precision), and the span of every cluster of modes below the
+    last one agrees to 1e-6 (degenerate pairs of the tube are not unique).
+    """
+    from app.numerics.fm import DENSE_MAX_N, fictitious_mass_modes
+
+    _, m = _mesh_cases()[case]
+    assert m.n > DENSE_MAX_N
+    i, _ = m.strut_dofs
+    Mf = sp.csr_matrix(([5.0 * m.M.diagonal()[i]], ([i], [i])), shape=(m.n, m.n))
+    ref = fictitious_mass_modes(m.K, m.M, Mf, 16, backend="splu")
+    got = fictitious_mass_modes(m.K, m.M, Mf, 16, backend=backend)
+    assert got.backend == backend and ref.backend == "splu"
+    assert np.sum(ref.omega_f == 0) == np.sum(got.omega_f == 0) == 6
+    el = ref.omega_f > 0
+    assert np.allclose(got.omega_f[el], ref.omega_f[el], rtol=1e-9, atol=0)
+    assert got.eig_residuals.max() < 1e-8
+    B = (m.M + Mf).tocsr()
+    gap = ref.omega_f[el] < ref.omega_f[-1] * (1 - 1e-4)
+    keep = np.concatenate([np.ones(6, bool), gap])
+    Pr, Pg = ref.phi_f[:, keep], got.phi_f[:, keep]
+    # Pg lies in span(Pr): B-orthogonal projection residual
+    resid = Pg - Pr @ (Pr.T @ (B @ Pg))
+    assert np.sqrt(np.max(np.einsum("ij,ij->j", resid, B @ resid))) < 1e-6
+
+
+def test_lanczos_runs_with_capped_threads(monkeypatch):
+    from threadpoolctl import threadpool_info
+
+    from app.examples.meshes import shell_tube
+    from app.numerics import fm
+
+    m = shell_tube(16, 24)
+    seen = []
+    real = factor.Factorization.solve
+
+    def spy(self, b):
+        if not seen:
+            seen.extend(p["num_threads"] for p in threadpool_info())
+        return real(self, b)
+
+    monkeypatch.setattr(factor.Factorization, "solve", spy)
+    fm.fictitious_mass_modes(m.K, m.M, None, 8)
+    assert seen and max(seen) == fm.LANCZOS_THREADS == 1
