@@ -40,6 +40,7 @@ __all__ = [
     "available_backends",
     "factorize",
     "shift_invert_operator",
+    "updated_solve",
 ]
 
 _BACKENDS = ("pardiso", "cholmod", "splu")
@@ -47,7 +48,13 @@ _BACKENDS = ("pardiso", "cholmod", "splu")
 
 @functools.lru_cache(maxsize=1)
 def _pardiso_class():
-    """The ``PyPardisoSolver`` class, or ``None`` when pypardiso/MKL is unusable."""
+    """A ``PyPardisoSolver`` instance, or ``None`` when pypardiso/MKL is unusable.
+
+    Only its ctypes entry point ``_mkl_pardiso`` is used; every
+    factorization owns its own PARDISO handle and parameters.  The instance
+    is made once because its constructor may search the whole environment
+    for the MKL runtime (about a second each time).
+    """
     try:
         from pypardiso import PyPardisoSolver
     except Exception:  # ImportError, or OSError when MKL cannot be loaded
@@ -55,10 +62,9 @@ def _pardiso_class():
     try:
         # The MKL runtime is located in the constructor; a broken install
         # shows up here rather than at import time.
-        PyPardisoSolver()
+        return PyPardisoSolver()
     except Exception:
         return None
-    return PyPardisoSolver
 
 
 @functools.lru_cache(maxsize=1)
@@ -182,9 +188,9 @@ class _SpluFactorization(Factorization):
 class _PardisoFactorization(Factorization):
     """PARDISO factorization of a real symmetric matrix (``mtype`` 2 or -2).
 
-    Each instance owns its own ``PyPardisoSolver`` (and so its own PARDISO
-    handle ``pt``): the module-level solver of pypardiso is shared global
-    state and would be refactorized by any other caller.  The solve phase
+    Each instance owns its own PARDISO handle ``pt`` and parameters
+    ``iparm``: the module-level solver of pypardiso is shared global state
+    and would be refactorized by any other caller.  The solve phase
     (33) is called directly with cached 1-based index arrays, so repeated
     solves neither compare nor hash ``A`` and never refactorize.
     """
@@ -193,12 +199,13 @@ class _PardisoFactorization(Factorization):
 
     def __init__(self, A: sp.csr_matrix, positive_definite: bool) -> None:
         super().__init__(A.shape)
-        cls = _pardiso_class()
+        self._entry = _pardiso_class()._mkl_pardiso
         # mtype 2 (Cholesky) has no pivot perturbation, which matters for
         # shifts very close to a rigid-body eigenvalue; -2 is Bunch-Kaufman.
         self._mtype = 2 if positive_definite else -2
-        self._solver = cls(mtype=self._mtype)
-        iparm = self._solver.iparm
+        self._pt = np.zeros(64, dtype=np.int64)  # PARDISO's opaque handle
+        self._iparm = iparm = np.zeros(64, dtype=np.int32)
+        self._perm = np.zeros(0, dtype=np.int32)
         # Explicit parameters instead of MKL's defaults (iparm[0] = 0), which
         # run two steps of iterative refinement on every solve: that tripled
         # the cost of each Lanczos step for no gain with an exact Cholesky
@@ -234,14 +241,13 @@ class _PardisoFactorization(Factorization):
         self._call(12, np.zeros((n, 1)))
 
     def _call(self, phase: int, b: np.ndarray) -> np.ndarray:
-        s = self._solver
         b = np.asfortranarray(b, dtype=np.float64)
-        x = np.zeros_like(b, order="F")
+        x = np.empty_like(b, order="F")
         err = ctypes.c_int32(0)
         i32p = ctypes.POINTER(ctypes.c_int32)
         f64p = ctypes.POINTER(ctypes.c_double)
-        s._mkl_pardiso(
-            s.pt.ctypes.data_as(ctypes.POINTER(s._pt_type[0])),
+        self._entry(
+            self._pt.ctypes.data_as(ctypes.POINTER(ctypes.c_int64)),
             ctypes.byref(ctypes.c_int32(1)),  # maxfct
             ctypes.byref(ctypes.c_int32(1)),  # mnum
             ctypes.byref(ctypes.c_int32(self._mtype)),
@@ -250,9 +256,9 @@ class _PardisoFactorization(Factorization):
             self._data.ctypes.data_as(f64p),
             self._ia.ctypes.data_as(i32p),
             self._ja.ctypes.data_as(i32p),
-            s.perm.ctypes.data_as(i32p),
+            self._perm.ctypes.data_as(i32p),
             ctypes.byref(ctypes.c_int32(1 if b.ndim == 1 else b.shape[1])),
-            s.iparm.ctypes.data_as(i32p),
+            self._iparm.ctypes.data_as(i32p),
             ctypes.byref(ctypes.c_int32(0)),  # msglvl
             b.ctypes.data_as(f64p),
             x.ctypes.data_as(f64p),
@@ -262,7 +268,7 @@ class _PardisoFactorization(Factorization):
             raise ValueError("A: matrix is not positive definite (PARDISO zero/negative pivot)")
         if err.value != 0:
             raise ValueError(f"A: PARDISO failed in phase {phase} with error code {err.value}")
-        return np.ascontiguousarray(x)
+        return x if x.ndim == 1 else np.ascontiguousarray(x)
 
     def _solve(self, b: np.ndarray) -> np.ndarray:
         if self._closed:
@@ -424,3 +430,62 @@ def shift_invert_operator(K, M, sigma: float, backend: str = "auto", *,
     )
     op.factorization = fac
     return op
+
+
+def updated_solve(fac: Factorization, U: np.ndarray, c: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+    """Solve with ``A + U diag(c) U^T`` from a factorization of ``A`` (Woodbury identity).
+
+    ``(A + U C U^T)^-1 = A^-1 - A^-1 U (C^-1 + U^T A^-1 U)^-1 U^T A^-1``:
+    one block solve with the ``r`` columns of ``U`` up front, then each
+    right-hand side costs one solve with ``A`` and an ``r x r`` solve, so a
+    low-rank change of the matrix (a few fictitious masses) needs no second
+    factorization.
+
+    Parameters
+    ----------
+    fac : Factorization
+        Factors of ``A``; it must stay open while the returned function is used.
+    U : ndarray, shape (n, r)
+        Update directions.
+    c : ndarray, shape (r,)
+        Non-zero update weights.
+
+    Returns
+    -------
+    callable
+        ``X -> (A + U diag(c) U^T)^-1 X`` for ``X`` of shape ``(n,)`` or ``(n, k)``.
+
+    Raises
+    ------
+    ValueError
+        Shapes do not match, a weight is zero, or the updated matrix is
+        numerically singular.
+
+    Examples
+    --------
+    >>> import scipy.sparse as sp
+    >>> f = factorize(sp.diags([2.0, 4.0]).tocsr(), backend="splu")
+    >>> s = updated_solve(f, np.array([[1.0], [0.0]]), np.array([2.0]))
+    >>> s(np.array([4.0, 4.0])).tolist()
+    [1.0, 1.0]
+    """
+    U = np.asarray(U, dtype=np.float64)
+    c = np.asarray(c, dtype=np.float64).ravel()
+    if U.ndim != 2 or U.shape[0] != fac.shape[0] or c.shape != (U.shape[1],):
+        raise ValueError(f"U: expected shape ({fac.shape[0]}, r) with r = len(c), got {U.shape}, c {c.shape}")
+    if not np.all(np.isfinite(c)) or np.any(c == 0):
+        raise ValueError("c: update weights must be finite and non-zero")
+    if U.shape[1] == 0:
+        return fac.solve
+    AU = fac.solve(U)
+    cap = np.diag(1.0 / c) + U.T @ AU
+    cap = 0.5 * (cap + cap.T)
+    if np.linalg.cond(cap) > 1e12:
+        raise ValueError("U: the updated matrix is numerically singular")
+    lu = np.linalg.inv(cap)
+
+    def solve(X: np.ndarray) -> np.ndarray:
+        AX = fac.solve(X)
+        return AX - AU @ (lu @ (U.T @ AX))
+
+    return solve

@@ -43,8 +43,14 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from threadpoolctl import threadpool_limits
 
-from app.numerics.factor import shift_invert_operator
-from app.numerics.fm_estimate import EnergyNorm, basic_conditioning, energy_norm, frequency_error
+from app.numerics.factor import Factorization, shift_invert_operator, updated_solve
+from app.numerics.fm_estimate import (
+    LOWRANK_MAX_SUPPORT,
+    EnergyNorm,
+    basic_conditioning,
+    energy_norm,
+    frequency_error,
+)
 from app.numerics.variations import (
     VariationFamily,
     _check_families,
@@ -198,6 +204,13 @@ class FMModes:
         every returned mode (``B = M + M_f``).
     mf_rank : int
         Rank of ``M_f`` (number of independent fictitious masses).
+
+    Notes
+    -----
+    The sparse path keeps its factorization of ``K - sigma (M + M_f)``
+    (see ``keep_factorization`` of :func:`fictitious_mass_modes`) so that
+    :func:`build_reduced_model` can reuse it for the error estimate instead
+    of factorizing ``K - sigma M`` again; :meth:`release` frees it.
     """
 
     omega_f: np.ndarray
@@ -210,11 +223,52 @@ class FMModes:
     n_rigid_clipped: int
     eig_residuals: np.ndarray
     mf_rank: int = 0
+    _kept: "_KeptShift | None" = field(default=None, repr=False, compare=False)
 
     @property
     def n_f(self) -> int:
         """Number of modes."""
         return int(self.omega_f.size)
+
+    def release(self) -> None:
+        """Free the kept factorization (idempotent)."""
+        kept = self._kept
+        if kept is not None:
+            object.__setattr__(self, "_kept", None)
+            kept.factorization.close()
+
+
+@dataclass(eq=False)
+class _KeptShift:
+    """The factorization of ``K - sigma (M + M_f)`` left by the Lanczos run."""
+
+    factorization: Factorization
+    sigma: float
+    K: sp.csr_matrix
+    M: sp.csr_matrix
+    Mf: sp.csr_matrix
+
+    def matches(self, K: sp.csr_matrix, M: sp.csr_matrix, Mf: sp.csr_matrix) -> bool:
+        def same(a: sp.csr_matrix, b: sp.csr_matrix) -> bool:
+            return a is b or (a.shape == b.shape and np.array_equal(a.indptr, b.indptr)
+                              and np.array_equal(a.indices, b.indices) and np.array_equal(a.data, b.data))
+
+        return same(self.K, K) and same(self.M, M) and same(self.Mf, Mf)
+
+    def solve_without_mf(self):
+        """``X -> (K - sigma M)^-1 X`` by a Woodbury update, or None if ``M_f`` is too wide."""
+        Mf = self.Mf
+        if Mf.nnz == 0:
+            return self.factorization.solve
+        support = np.unique(Mf.nonzero()[0])
+        if support.size > LOWRANK_MAX_SUPPORT:
+            return None
+        d, V = np.linalg.eigh(Mf[support][:, support].toarray())
+        keep = d > 1e-12 * d.max()
+        U = np.zeros((Mf.shape[0], int(keep.sum())))
+        U[support] = V[:, keep]
+        # K - sigma M = (K - sigma (M + Mf)) + sigma Mf
+        return updated_solve(self.factorization, U, self.sigma * d[keep])
 
 
 def _normalize_signs(V: np.ndarray) -> np.ndarray:
@@ -253,21 +307,25 @@ def _dense_modes(K: sp.csr_matrix, B: sp.csr_matrix, n_f: int, sigma: float):
     return sigma + 1.0 / mu[::-1], V[:, ::-1]
 
 
-def _lanczos_modes(K, B, n_f, sigma, backend, tol):
+def _lanczos_modes(K, B, n_f, sigma, backend, tol, keep: bool = False):
+    """Shift-invert Lanczos; with ``keep`` the factorization is returned open (else None)."""
     op = shift_invert_operator(K, B, sigma, backend, positive_definite=sigma < 0)
     fac = op.factorization
     n = K.shape[0]
     # deterministic start vector, so that repeated builds are bit-reproducible
     v0 = np.random.default_rng(12345).standard_normal(n)
     ncv = min(n, max(2 * n_f + 1, n_f + 20))
+    ok = False
     try:
         with threadpool_limits(limits=LANCZOS_THREADS):
             lam, V = _arpack(K, B, n_f, sigma, op, tol, v0, ncv)
+        ok = True
     finally:
         n_solves = fac.n_solves
         name = fac.backend
-        fac.close()
-    return lam, V, n_solves, name
+        if not (keep and ok):
+            fac.close()
+    return lam, V, n_solves, name, (fac if keep else None)
 
 
 def _arpack(K, B, n_f, sigma, op, tol, v0, ncv):
@@ -284,7 +342,8 @@ def _arpack(K, B, n_f, sigma, op, tol, v0, ncv):
 
 
 def fictitious_mass_modes(K, M, Mf, n_f: int, *, sigma: float | None = None,
-                          backend: str = "auto", tol: float = 0.0) -> FMModes:
+                          backend: str = "auto", tol: float = 0.0,
+                          keep_factorization: bool = True) -> FMModes:
     """Lowest ``n_f`` modes of the structure loaded with fictitious masses, Eq. 1.
 
     Solves ``K phi = omega**2 (M + M_f) phi`` by shift-invert Lanczos
@@ -317,6 +376,10 @@ def fictitious_mass_modes(K, M, Mf, n_f: int, *, sigma: float | None = None,
         (:func:`app.numerics.factor.factorize`).
     tol : float
         ARPACK relative tolerance (0 means machine precision).
+    keep_factorization : bool
+        Keep the sparse path's last factorization in the result for
+        :func:`build_reduced_model` (which releases it); ``False`` frees it
+        at once.
 
     Returns
     -------
@@ -359,11 +422,12 @@ def fictitious_mass_modes(K, M, Mf, n_f: int, *, sigma: float | None = None,
             f"n_f: {n_f} modes requested but only {np.count_nonzero(diagB > 0)} DOFs carry mass"
         )
 
+    fac = None
     if n <= DENSE_MAX_N or n_f >= n - 1:
         lam, V = _dense_modes(K, B, n_f, sigma)
         n_solves, name, method = 0, "dense", "dense"
     else:
-        lam, V, n_solves, name = _lanczos_modes(K, B, n_f, sigma, backend, tol)
+        lam, V, n_solves, name, fac = _lanczos_modes(K, B, n_f, sigma, backend, tol, keep_factorization)
         method = "lanczos"
         # With rigid-body modes and a tiny default shift the operator is
         # dominated by mu = 1/|sigma| and the elastic modes lose relative
@@ -372,9 +436,23 @@ def fictitious_mass_modes(K, M, Mf, n_f: int, *, sigma: float | None = None,
         elastic = lam[lam > RIGID_RTOL_FULL * scale]
         if shift_default and elastic.size and elastic.size < n_f and elastic[0] > 1e3 * abs(sigma):
             sigma = -0.5 * float(elastic[0])
-            lam, V, more, name = _lanczos_modes(K, B, n_f, sigma, backend, tol)
+            if fac is not None:
+                fac.close()
+            lam, V, more, name, fac = _lanczos_modes(K, B, n_f, sigma, backend, tol, keep_factorization)
             n_solves += more
+    try:
+        result = _finish_modes(K, B, lam, V, scale, name, method, sigma, n_solves, mf_rank)
+    except BaseException:
+        if fac is not None:
+            fac.close()
+        raise
+    if fac is not None:
+        object.__setattr__(result, "_kept", _KeptShift(fac, sigma, K, M, Mf))
+    return result
 
+
+def _finish_modes(K, B, lam, V, scale, name, method, sigma, n_solves, mf_rank) -> FMModes:
+    """(M+Mf)-orthonormalized, sorted, rigid-clipped modes with their residuals."""
     # Only (M+Mf)-orthonormalize (symmetric, i.e. minimal rotation): a
     # Rayleigh-Ritz step with phi^T K phi would reintroduce an absolute error
     # of eps * trace(K)/trace(B) into the lowest eigenvalues of stiff models.
@@ -451,7 +529,8 @@ def direct_modes(K, M, n_modes: int, *, sigma: float | None = None, backend: str
     >>> direct_modes(sp.diags([4.0, 9.0]).tocsr(), sp.identity(2, format="csr"), 1).omega_f
     array([2.])
     """
-    return fictitious_mass_modes(K, M, None, n_modes, sigma=sigma, backend=backend, tol=tol)
+    return fictitious_mass_modes(K, M, None, n_modes, sigma=sigma, backend=backend, tol=tol,
+                                 keep_factorization=False)
 
 
 # ----------------------------------------------------------------------------
@@ -811,10 +890,26 @@ def build_reduced_model(K, M, Mf, modes: FMModes, families: Sequence[VariationFa
     has_dM = np.array([f.dM is not None for f in fams], dtype=bool)
     elastic = lam_b[lam_b > RIGID_RTOL_REDUCED * scale]
     sigma_e = -0.5 * float(elastic.min()) if elastic.size else -SIGMA_FRACTION * _spectrum_scale(K, (M + Mf).tocsr())
+    kept, solve = modes._kept, None
     try:
-        energy = energy_norm(K, M, phi_b, fams, sigma_e, backend="auto" if modes.backend == "dense" else modes.backend)
+        # The Lanczos factorization serves the estimate when its shift is as
+        # well scaled as fictitious_mass_modes requires of its own (the
+        # lowest elastic eigenvalue within 1e3 |sigma|): one factorization
+        # fewer per build.
+        if (kept is not None and kept.sigma < 0 and elastic.size and elastic.min() <= 1e3 * abs(kept.sigma)
+                and kept.matches(K, M, Mf)):
+            try:
+                solve = kept.solve_without_mf()
+            except ValueError:
+                solve = None
+            if solve is not None:
+                sigma_e = kept.sigma
+        energy = energy_norm(K, M, phi_b, fams, sigma_e, solve=solve,
+                             backend="auto" if modes.backend == "dense" else modes.backend)
     except ValueError as exc:
         raise ValueError(f"K: the error estimate needs K - sigma M positive definite ({exc})") from None
+    finally:
+        modes.release()
 
     model = ReducedModel(
         phi_b=phi_b, omega_b=omega_b, chi_b=chi_b, omega_f=np.asarray(modes.omega_f, dtype=np.float64),

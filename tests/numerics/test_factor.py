@@ -213,3 +213,63 @@ def test_lanczos_runs_with_capped_threads(monkeypatch):
     monkeypatch.setattr(factor.Factorization, "solve", spy)
     fm.fictitious_mass_modes(m.K, m.M, None, 8)
     assert seen and max(seen) == fm.LANCZOS_THREADS == 1
+
+
+@pytest.mark.parametrize("backend", available_backends())
+def test_updated_solve_matches_factorizing_the_updated_matrix(backend):
+    from app.numerics.factor import updated_solve
+
+    A = _spd(1200, seed=12)
+    rng = np.random.default_rng(13)
+    rows = rng.choice(1200, 5, replace=False)
+    U = np.zeros((1200, 3))
+    U[rows] = rng.standard_normal((5, 3))
+    c = np.array([-0.4, 2.0, -0.1])  # negative weights, as sigma * Mf with sigma < 0
+    A_up = (A + sp.csr_matrix(U * c) @ sp.csr_matrix(U.T)).tocsr()
+    X = rng.standard_normal((1200, 4))
+    solve = updated_solve(factorize(A, backend=backend, positive_definite=True), U, c)
+    # Woodbury is exact: agreement to the direct solves' round-off
+    assert _relres(A_up, solve(X), X) < 1e-10
+    assert _relres(A_up, solve(X[:, 0]), X[:, 0]) < 1e-10
+    with pytest.raises(ValueError, match="c"):
+        updated_solve(factorize(A, backend="splu"), U, np.array([1.0, 0.0, 1.0]))
+
+
+def test_build_reuses_the_lanczos_factorization_for_the_error_estimate(monkeypatch):
+    """One factorization per build of a free-free shell (singular M, fictitious mass).
+
+    The estimate's ``(K - sigma M)^-1`` comes from the Lanczos factors of
+    ``K - sigma (M + M_f)`` by a Woodbury update; its Gram factor must equal
+    the one from a fresh factorization at the same shift.
+    """
+    from app.examples.meshes import shell_tube
+    from app.numerics.fm import build_reduced_model, fictitious_mass_modes
+    from app.numerics.fm_estimate import energy_norm
+    from app.numerics.variations import spring_family
+
+    m = shell_tube(16, 24)
+    i, j = m.strut_dofs
+    fam = spring_family("k", m.n, i, j)
+    Mf = sp.csr_matrix(([8.0 * m.M.diagonal()[i]], ([i], [i])), shape=(m.n, m.n))
+    calls = []
+    real = factor.factorize
+    monkeypatch.setattr(factor, "factorize", lambda *a, **k: (calls.append(1), real(*a, **k))[1])
+    modes = fictitious_mass_modes(m.K, m.M, Mf, 14, backend="splu")
+    assert calls and modes.method == "lanczos"
+    calls.clear()
+    model = build_reduced_model(m.K, m.M, Mf, modes, [fam], [0.0])
+    assert calls == []  # no second factorization
+    assert model.energy.sigma == modes.sigma
+    assert modes._kept is None  # released by the build
+    fresh = energy_norm(m.K, m.M, model.phi_b, [fam], modes.sigma, backend="splu")
+    G_reuse = model.energy.R.T @ model.energy.R
+    G_fresh = fresh.R.T @ fresh.R
+    assert np.allclose(G_reuse, G_fresh, rtol=1e-7, atol=1e-9 * np.abs(G_fresh).max())
+    # without the kept factors the build factorizes K - sigma M itself
+    calls.clear()
+    modes2 = fictitious_mass_modes(m.K, m.M, Mf, 14, backend="splu", keep_factorization=False)
+    calls.clear()
+    model2 = build_reduced_model(m.K, m.M, Mf, modes2, [fam], [0.0])
+    assert len(calls) == 1
+    assert model2.energy.sigma == pytest.approx(-0.5 * model2.omega_b[model2.omega_b > 0].min() ** 2)
+    assert np.allclose(model2.omega_b, model.omega_b, rtol=1e-12, atol=0)
