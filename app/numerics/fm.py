@@ -1114,19 +1114,27 @@ def solve_variations(model: ReducedModel, values, *, dofs=None,
     eye = np.eye(n_f)
     GM = eye + (delta @ model.dM_b.reshape(P, n_f * n_f)).reshape(N, n_f, n_f)          # Eq. 16
     GK = np.diag(model.omega_b**2) + (delta @ model.dK_b.reshape(P, n_f * n_f)).reshape(N, n_f, n_f)  # Eq. 17
-    try:
-        L = np.linalg.cholesky(GM)
-    except np.linalg.LinAlgError:
-        bad = np.flatnonzero(np.linalg.eigvalsh(GM)[:, 0] <= 0)
-        raise ValueError(
-            f"values: the actual mass matrix is not positive definite for case(s) "
-            f"{bad[:10].tolist()} (too negative mass variation)"
-        ) from None
-    Linv = np.linalg.inv(L)
-    C = Linv @ GK @ np.swapaxes(Linv, 1, 2)
-    C = 0.5 * (C + np.swapaxes(C, 1, 2))
-    lam, Yv = np.linalg.eigh(C)                                                           # Eq. 23
-    chi = _normalize_signs(np.swapaxes(Linv, 1, 2) @ Yv)                                  # Eq. 19
+    if not model.has_dM.any():
+        # Stiffness-only variations: GM_ba = I exactly, so the Cholesky
+        # reduction below would be the identity (bit for bit); skipping it
+        # saves about a third of a large batch.
+        C = 0.5 * (GK + np.swapaxes(GK, 1, 2))
+        lam, Yv = np.linalg.eigh(C)                                                       # Eq. 23
+        chi = _normalize_signs(Yv)                                                        # Eq. 19
+    else:
+        try:
+            L = np.linalg.cholesky(GM)
+        except np.linalg.LinAlgError:
+            bad = np.flatnonzero(np.linalg.eigvalsh(GM)[:, 0] <= 0)
+            raise ValueError(
+                f"values: the actual mass matrix is not positive definite for case(s) "
+                f"{bad[:10].tolist()} (too negative mass variation)"
+            ) from None
+        Linv = np.linalg.inv(L)
+        C = Linv @ GK @ np.swapaxes(Linv, 1, 2)
+        C = 0.5 * (C + np.swapaxes(C, 1, 2))
+        lam, Yv = np.linalg.eigh(C)                                                       # Eq. 23
+        chi = _normalize_signs(np.swapaxes(Linv, 1, 2) @ Yv)                              # Eq. 19
 
     scale = np.maximum(np.abs(lam).max(axis=1), float(np.max(model.omega_b**2)))[:, None]
     tol = RIGID_RTOL_REDUCED * scale

@@ -448,3 +448,20 @@ def test_basic_case_far_from_the_structure_is_refused():
     sol = solve_variations(model, [[wing.k_theta], [1e200]])
     assert not sol.flagged[0, :6].any()
     assert sol.flagged[1].all(), "an overflowing case must be flagged, never reported as fine"
+
+
+def test_stiffness_only_batch_equals_the_general_mass_reduction(plate):
+    # Without mass patterns GM_ba = I; the shortcut must give what the
+    # Cholesky reduction of Eq. 23 gives with that identity mass, bit for bit.
+    import copy
+
+    lm, fam, Mf, modes, model = plate
+    assert not model.has_dM.any()
+    V = np.geomspace(0.03, 21.0, 300)[:, None] * lm.spring_stiffness
+    fast = solve_variations(model, V)
+    general = copy.copy(model)
+    general.has_dM = np.ones_like(model.has_dM)  # dM_b stays zero: same structure
+    general.energy = None  # its blocks are laid out for the real has_dM
+    slow = solve_variations(general, V)
+    for name in ("omega_a", "chi_a", "lambda_a"):
+        assert np.array_equal(getattr(fast, name), getattr(slow, name)), name
