@@ -10,9 +10,12 @@ reduced model (Eqs. 6-10, projections and the residual Gram factor).
 The table gives the build time (modes + reduced model; mesh generation
 excluded) as wall and CPU seconds, the peak resident memory of that process
 (``ru_maxrss``, mesh generation included) and the build time as a ratio to a
-reference measured in the same run: one dense Cholesky factorization of a
-fixed 3000 x 3000 SPD matrix on one thread, so that runs on machines of
-different speed or load can be compared.
+reference measured in the same run just before each case: one dense
+Cholesky factorization of a fixed 3000 x 3000 SPD matrix on one thread
+(wall time for the wall ratio, CPU time for the CPU ratio), so that runs on
+machines of different speed or load can be compared.  On a shared, loaded
+machine the CPU columns are the meaningful ones; the targets are wall times
+of a quiet machine, where wall <= CPU (the factorization runs threaded).
 
 Usage::
 
@@ -105,8 +108,8 @@ def _run_case(model: str, backend: str, n_modes: int, timeout: float) -> dict:
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
-def _reference_seconds() -> float:
-    """Median time of one dense 3000 x 3000 Cholesky factorization on one thread."""
+def _reference_seconds() -> tuple[float, float]:
+    """Median wall and CPU time of one dense 3000 x 3000 Cholesky factorization on one thread."""
     import numpy as np
     import scipy.linalg as sla
     from threadpoolctl import threadpool_limits
@@ -114,13 +117,14 @@ def _reference_seconds() -> float:
     rng = np.random.default_rng(0)
     X = rng.standard_normal((3000, 3000))
     A = X @ X.T + 3000 * np.eye(3000)
-    times = []
+    wall, cpu = [], []
     with threadpool_limits(1):
-        for _ in range(5):
-            t = time.perf_counter()
+        for _ in range(3):
+            t, c = time.perf_counter(), time.process_time()
             sla.cho_factor(A, check_finite=False)
-            times.append(time.perf_counter() - t)
-    return float(np.median(times))
+            wall.append(time.perf_counter() - t)
+            cpu.append(time.process_time() - c)
+    return float(np.median(wall)), float(np.median(cpu))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -142,30 +146,34 @@ def main(argv: list[str] | None = None) -> int:
     models = [s.strip() for s in args.models.split(",") if s.strip()]
     explicit = args.backends is not None
     backends = args.backends.split(",") if explicit else available_backends()
-    ref = _reference_seconds()
-    print(f"n_modes = {args.n_modes}; reference (dense 3000^2 Cholesky, 1 thread) = {ref * 1e3:.1f} ms; "
-          f"mesh generation excluded from 'build', included in 'peak RSS'")
-    header = (f"{'model':>10} {'DOF':>8} {'nnz(K)':>10} {'backend':>8} {'build s':>8} {'CPU s':>7} "
-              f"{'x ref':>7} {'peak RSS MB':>11} {'solves':>6} {'target':>14}")
+    print(f"n_modes = {args.n_modes}; reference 'ref' = one dense 3000^2 Cholesky on 1 thread, "
+          f"measured before each case; mesh generation excluded from 'build', included in 'peak RSS'")
+    header = (f"{'model':>10} {'DOF':>8} {'nnz(K)':>10} {'backend':>8} {'build s':>8} {'x ref':>6} "
+              f"{'CPU s':>7} {'x ref':>6} {'ref ms':>11} {'peak RSS MB':>11} {'solves':>6} "
+              f"{'target':>10} {'wall':>4} {'CPU':>4}")
     print(header)
     print("-" * len(header))
     for model in models:
         for backend in backends:
             if backend == "splu" and not explicit and not model.startswith("shell"):
                 continue
+            ref_wall, ref_cpu = _reference_seconds()
             r = _run_case(model, backend, args.n_modes, args.timeout)
             if "error" in r:
                 print(f"{r['model']:>10} {'':>8} {'':>10} {r['backend']:>8}  failed: {r['error']}")
                 sys.stdout.flush()
                 continue
             target = TARGETS.get(model)
-            verdict = ""
+            verdict = ["", "", ""]
             if target:
-                ok = r["t_build"] <= target[0] and r["peak_rss_mb"] <= 1024 * target[1]
-                verdict = f"{target[0]:.0f}s/{target[1]:.0f}GB {'ok' if ok else 'MISS'}"
+                mem_ok = r["peak_rss_mb"] <= 1024 * target[1]
+                verdict = [f"{target[0]:.0f}s/{target[1]:.0f}GB",
+                           "ok" if mem_ok and r["t_build"] <= target[0] else "MISS",
+                           "ok" if mem_ok and r["cpu_build"] <= target[0] else "MISS"]
             print(f"{r['model']:>10} {r['n']:>8} {r['nnz']:>10} {r['backend']:>8} {r['t_build']:>8.2f} "
-                  f"{r['cpu_build']:>7.2f} {r['t_build'] / ref:>7.0f} {r['peak_rss_mb']:>11.0f} "
-                  f"{r['n_solves']:>6} {verdict:>14}")
+                  f"{r['t_build'] / ref_wall:>6.0f} {r['cpu_build']:>7.2f} {r['cpu_build'] / ref_cpu:>6.0f} "
+                  f"{f'{ref_wall * 1e3:.0f}/{ref_cpu * 1e3:.0f}':>11} {r['peak_rss_mb']:>11.0f} "
+                  f"{r['n_solves']:>6} {verdict[0]:>10} {verdict[1]:>4} {verdict[2]:>4}")
             sys.stdout.flush()
     return 0
 
