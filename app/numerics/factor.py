@@ -46,6 +46,12 @@ __all__ = [
 _BACKENDS = ("pardiso", "cholmod", "splu")
 
 
+def _mkl_runtime() -> str | None:
+    """Path of the MKL single dynamic library installed in this environment (the ``mkl`` wheel)."""
+    paths = sorted(glob.glob(os.path.join(sys.prefix, "lib", "libmkl_rt.so*")), key=len)
+    return paths[0] if paths else None
+
+
 @functools.lru_cache(maxsize=1)
 def _pardiso_class():
     """A ``PyPardisoSolver`` instance, or ``None`` when pypardiso/MKL is unusable.
@@ -55,6 +61,11 @@ def _pardiso_class():
     is made once because its constructor may search the whole environment
     for the MKL runtime (about a second each time).
     """
+    mkl = _mkl_runtime()
+    if mkl is not None:
+        # pypardiso's documented override; without it, importing pypardiso
+        # searches the whole environment recursively (~0.3 s of CPU).
+        os.environ.setdefault("PYPARDISO_MKL_RT", mkl)
     try:
         from pypardiso import PyPardisoSolver
     except Exception:  # ImportError, or OSError when MKL cannot be loaded
@@ -73,12 +84,12 @@ def _cholmod_class():
     # Global symbols are searched before an extension's own dependencies, so
     # MKL's BLAS, once loaded with RTLD_GLOBAL, replaces the reference BLAS
     # bundled with the CHOLMOD wheel (same Fortran LP64 interface).
-    for path in sorted(glob.glob(os.path.join(sys.prefix, "lib", "libmkl_rt.so*")), key=len):
+    mkl = _mkl_runtime()
+    if mkl is not None:
         try:
-            ctypes.CDLL(path, mode=ctypes.RTLD_GLOBAL)
-            break
+            ctypes.CDLL(mkl, mode=ctypes.RTLD_GLOBAL)
         except OSError:
-            continue
+            pass
     try:
         from sksparse_minimal import SparseCholesky
     except Exception:  # ImportError, or OSError from its bundled libraries
