@@ -4,19 +4,31 @@ The lowest fictitious-mass modes of Eq. 1 are found by shift-invert Lanczos,
 which needs repeated solves with ``K - sigma (M + M_f)``.  This module hides
 the choice of the sparse direct solver behind one small interface:
 
-* ``"pardiso"`` - Intel MKL PARDISO through :mod:`pypardiso`, real symmetric
-  indefinite (``mtype=-2``) factorization of the upper triangle.  Available
-  only when :mod:`pypardiso` imports and finds the MKL runtime.
+* ``"pardiso"`` - Intel MKL PARDISO through :mod:`pypardiso`: Cholesky
+  (``mtype=2``) or Bunch-Kaufman (``mtype=-2``) factorization of the upper
+  triangle, METIS ordering.  Available only when :mod:`pypardiso` imports
+  and finds the MKL runtime.
+* ``"cholmod"`` - SuiteSparse CHOLMOD (supernodal Cholesky, METIS/AMD
+  ordering) through :mod:`sksparse_minimal`, for positive definite matrices
+  only.  Its wheel bundles the reference BLAS; when the MKL runtime of
+  pypardiso is present it is loaded first, globally, so that CHOLMOD's dense
+  supernode kernels (``dgemm``, ``dsyrk``, ``dtrsm``, ``dpotrf``) run on MKL
+  (about twice as fast on a 10^5-DOF shell).
 * ``"splu"`` - SciPy's SuperLU with ``permc_spec="MMD_AT_PLUS_A"`` (a
   symmetric ordering), always available; the fallback.
 
-``"auto"`` picks ``"pardiso"`` when available, else ``"splu"``.
+``"auto"`` picks the first available of ``"pardiso"``, ``"cholmod"`` (only
+for a matrix declared positive definite) and ``"splu"``.  Both optional
+backends install with the project's ``fast`` extra.
 """
 
 from __future__ import annotations
 
 import ctypes
 import functools
+import glob
+import os
+import sys
 from typing import Callable
 
 import numpy as np
@@ -28,14 +40,32 @@ __all__ = [
     "available_backends",
     "factorize",
     "shift_invert_operator",
+    "updated_solve",
 ]
 
-_BACKENDS = ("pardiso", "splu")
+_BACKENDS = ("pardiso", "cholmod", "splu")
+
+
+def _mkl_runtime() -> str | None:
+    """Path of the MKL single dynamic library installed in this environment (the ``mkl`` wheel)."""
+    paths = sorted(glob.glob(os.path.join(sys.prefix, "lib", "libmkl_rt.so*")), key=len)
+    return paths[0] if paths else None
 
 
 @functools.lru_cache(maxsize=1)
 def _pardiso_class():
-    """The ``PyPardisoSolver`` class, or ``None`` when pypardiso/MKL is unusable."""
+    """A ``PyPardisoSolver`` instance, or ``None`` when pypardiso/MKL is unusable.
+
+    Only its ctypes entry point ``_mkl_pardiso`` is used; every
+    factorization owns its own PARDISO handle and parameters.  The instance
+    is made once because its constructor may search the whole environment
+    for the MKL runtime (about a second each time).
+    """
+    mkl = _mkl_runtime()
+    if mkl is not None:
+        # pypardiso's documented override; without it, importing pypardiso
+        # searches the whole environment recursively (~0.3 s of CPU).
+        os.environ.setdefault("PYPARDISO_MKL_RT", mkl)
     try:
         from pypardiso import PyPardisoSolver
     except Exception:  # ImportError, or OSError when MKL cannot be loaded
@@ -43,10 +73,28 @@ def _pardiso_class():
     try:
         # The MKL runtime is located in the constructor; a broken install
         # shows up here rather than at import time.
-        PyPardisoSolver()
+        return PyPardisoSolver()
     except Exception:
         return None
-    return PyPardisoSolver
+
+
+@functools.lru_cache(maxsize=1)
+def _cholmod_class():
+    """``sksparse_minimal.SparseCholesky``, or ``None`` when it is not installed."""
+    # Global symbols are searched before an extension's own dependencies, so
+    # MKL's BLAS, once loaded with RTLD_GLOBAL, replaces the reference BLAS
+    # bundled with the CHOLMOD wheel (same Fortran LP64 interface).
+    mkl = _mkl_runtime()
+    if mkl is not None:
+        try:
+            ctypes.CDLL(mkl, mode=ctypes.RTLD_GLOBAL)
+        except OSError:
+            pass
+    try:
+        from sksparse_minimal import SparseCholesky
+    except Exception:  # ImportError, or OSError from its bundled libraries
+        return None
+    return SparseCholesky
 
 
 def available_backends() -> list[str]:
@@ -55,8 +103,8 @@ def available_backends() -> list[str]:
     Returns
     -------
     list of str
-        Subset of ``["pardiso", "splu"]``, preferred first; ``"splu"`` is
-        always present.
+        Subset of ``["pardiso", "cholmod", "splu"]``, preferred first;
+        ``"splu"`` is always present.
 
     Examples
     --------
@@ -66,6 +114,8 @@ def available_backends() -> list[str]:
     names = []
     if _pardiso_class() is not None:
         names.append("pardiso")
+    if _cholmod_class() is not None:
+        names.append("cholmod")
     names.append("splu")
     return names
 
@@ -149,9 +199,9 @@ class _SpluFactorization(Factorization):
 class _PardisoFactorization(Factorization):
     """PARDISO factorization of a real symmetric matrix (``mtype`` 2 or -2).
 
-    Each instance owns its own ``PyPardisoSolver`` (and so its own PARDISO
-    handle ``pt``): the module-level solver of pypardiso is shared global
-    state and would be refactorized by any other caller.  The solve phase
+    Each instance owns its own PARDISO handle ``pt`` and parameters
+    ``iparm``: the module-level solver of pypardiso is shared global state
+    and would be refactorized by any other caller.  The solve phase
     (33) is called directly with cached 1-based index arrays, so repeated
     solves neither compare nor hash ``A`` and never refactorize.
     """
@@ -160,11 +210,26 @@ class _PardisoFactorization(Factorization):
 
     def __init__(self, A: sp.csr_matrix, positive_definite: bool) -> None:
         super().__init__(A.shape)
-        cls = _pardiso_class()
+        self._entry = _pardiso_class()._mkl_pardiso
         # mtype 2 (Cholesky) has no pivot perturbation, which matters for
         # shifts very close to a rigid-body eigenvalue; -2 is Bunch-Kaufman.
         self._mtype = 2 if positive_definite else -2
-        self._solver = cls(mtype=self._mtype)
+        self._pt = np.zeros(64, dtype=np.int64)  # PARDISO's opaque handle
+        self._iparm = iparm = np.zeros(64, dtype=np.int32)
+        self._perm = np.zeros(0, dtype=np.int32)
+        # Explicit parameters instead of MKL's defaults (iparm[0] = 0), which
+        # run two steps of iterative refinement on every solve: that tripled
+        # the cost of each Lanczos step for no gain with an exact Cholesky
+        # factor.  iparm[7] = 0 refines only when pivots were perturbed
+        # (possible with mtype -2).
+        iparm[:] = 0
+        iparm[0] = 1    # user-supplied iparm
+        iparm[1] = 2    # METIS nested-dissection ordering
+        iparm[7] = 0    # iterative refinement only after pivot perturbation
+        iparm[9] = 8    # pivot perturbation 1e-8 (symmetric indefinite default)
+        iparm[10] = 0   # no scaling, symmetric default
+        iparm[12] = 0   # no weighted matching, symmetric default
+        iparm[34] = 0   # one-based ia/ja
         n = A.shape[0]
         # PARDISO needs every diagonal entry stored for symmetric types, even
         # a zero one; sparse addition would drop explicit zeros, so the
@@ -187,14 +252,13 @@ class _PardisoFactorization(Factorization):
         self._call(12, np.zeros((n, 1)))
 
     def _call(self, phase: int, b: np.ndarray) -> np.ndarray:
-        s = self._solver
         b = np.asfortranarray(b, dtype=np.float64)
-        x = np.zeros_like(b, order="F")
+        x = np.empty_like(b, order="F")
         err = ctypes.c_int32(0)
         i32p = ctypes.POINTER(ctypes.c_int32)
         f64p = ctypes.POINTER(ctypes.c_double)
-        s._mkl_pardiso(
-            s.pt.ctypes.data_as(ctypes.POINTER(s._pt_type[0])),
+        self._entry(
+            self._pt.ctypes.data_as(ctypes.POINTER(ctypes.c_int64)),
             ctypes.byref(ctypes.c_int32(1)),  # maxfct
             ctypes.byref(ctypes.c_int32(1)),  # mnum
             ctypes.byref(ctypes.c_int32(self._mtype)),
@@ -203,9 +267,9 @@ class _PardisoFactorization(Factorization):
             self._data.ctypes.data_as(f64p),
             self._ia.ctypes.data_as(i32p),
             self._ja.ctypes.data_as(i32p),
-            s.perm.ctypes.data_as(i32p),
+            self._perm.ctypes.data_as(i32p),
             ctypes.byref(ctypes.c_int32(1 if b.ndim == 1 else b.shape[1])),
-            s.iparm.ctypes.data_as(i32p),
+            self._iparm.ctypes.data_as(i32p),
             ctypes.byref(ctypes.c_int32(0)),  # msglvl
             b.ctypes.data_as(f64p),
             x.ctypes.data_as(f64p),
@@ -215,7 +279,7 @@ class _PardisoFactorization(Factorization):
             raise ValueError("A: matrix is not positive definite (PARDISO zero/negative pivot)")
         if err.value != 0:
             raise ValueError(f"A: PARDISO failed in phase {phase} with error code {err.value}")
-        return np.ascontiguousarray(x)
+        return x if x.ndim == 1 else np.ascontiguousarray(x)
 
     def _solve(self, b: np.ndarray) -> np.ndarray:
         if self._closed:
@@ -236,15 +300,46 @@ class _PardisoFactorization(Factorization):
         self.close()
 
 
-def _resolve_backend(backend: str) -> str:
+class _CholmodFactorization(Factorization):
+    """CHOLMOD supernodal Cholesky ``P A P^T = L L^T`` of a positive definite matrix."""
+
+    backend = "cholmod"
+
+    def __init__(self, A: sp.csc_matrix) -> None:
+        super().__init__(A.shape)
+        # CHOLMOD reads the lower triangle only; passing just that halves the copy.
+        L = sp.tril(A, format="csc")
+        L.sort_indices()
+        try:
+            self._chol = _cholmod_class()(L)
+        except ValueError as exc:  # "Matrix is not positive definite!"
+            raise ValueError(f"A: matrix is not positive definite (CHOLMOD: {exc})") from None
+
+    def _solve(self, b: np.ndarray) -> np.ndarray:
+        if self._chol is None:
+            raise ValueError("factorization: already closed")
+        if b.ndim == 2 and b.shape[1] == 0:
+            return np.zeros_like(b)
+        return self._chol.solve_A(np.ascontiguousarray(b))
+
+    def close(self) -> None:
+        self._chol = None
+
+
+def _resolve_backend(backend: str, positive_definite: bool) -> str:
     if not isinstance(backend, str):
         raise ValueError(f"backend: expected a string, got {type(backend).__name__}")
     if backend == "auto":
-        return available_backends()[0]
+        names = available_backends()
+        return next(b for b in names if positive_definite or b != "cholmod")
     if backend not in _BACKENDS:
-        raise ValueError(f"backend: unknown backend {backend!r}; choose from 'auto', 'pardiso', 'splu'")
+        raise ValueError(
+            f"backend: unknown backend {backend!r}; choose from 'auto', 'pardiso', 'cholmod', 'splu'")
     if backend not in available_backends():
         raise ValueError(f"backend: {backend!r} is not available in this environment")
+    if backend == "cholmod" and not positive_definite:
+        raise ValueError("backend: 'cholmod' factorizes positive definite matrices only "
+                         "(declare positive_definite=True or choose 'pardiso'/'splu')")
     return backend
 
 
@@ -256,13 +351,15 @@ def factorize(A, backend: str = "auto", *, positive_definite: bool = False) -> F
     A : scipy.sparse matrix, shape (n, n)
         Symmetric matrix (only its upper triangle is read by ``"pardiso"``);
         it may be indefinite but must be nonsingular.
-    backend : {"auto", "pardiso", "splu"}
-        Solver; ``"auto"`` prefers PARDISO and falls back to SuperLU.
+    backend : {"auto", "pardiso", "cholmod", "splu"}
+        Solver; ``"auto"`` prefers PARDISO, then CHOLMOD (positive definite
+        only), and falls back to SuperLU.
     positive_definite : bool
         Promise that ``A`` is positive definite; PARDISO then uses a
         Cholesky factorization (no pivot perturbation) and raises
-        ``ValueError`` if the promise is broken; SuperLU keeps diagonal
-        pivots (symmetric fill-reducing order), which is stable only then.
+        ``ValueError`` if the promise is broken, as CHOLMOD does (it accepts
+        only such matrices); SuperLU keeps diagonal pivots (symmetric
+        fill-reducing order), which is stable only then.
 
     Returns
     -------
@@ -283,7 +380,7 @@ def factorize(A, backend: str = "auto", *, positive_definite: bool = False) -> F
     >>> np.allclose(f.solve(np.ones(3)), [0.5, 1 / 3, 0.25])
     True
     """
-    name = _resolve_backend(backend)
+    name = _resolve_backend(backend, bool(positive_definite))
     if not sp.issparse(A):
         raise ValueError("A: expected a scipy.sparse matrix")
     if A.ndim != 2 or A.shape[0] != A.shape[1] or A.shape[0] == 0:
@@ -293,6 +390,8 @@ def factorize(A, backend: str = "auto", *, positive_definite: bool = False) -> F
         raise ValueError("A: contains NaN or infinite entries")
     if name == "pardiso":
         return _PardisoFactorization(A.tocsr(), bool(positive_definite))
+    if name == "cholmod":
+        return _CholmodFactorization(A.tocsc())
     return _SpluFactorization(A.tocsc(), bool(positive_definite))
 
 
@@ -308,7 +407,7 @@ def shift_invert_operator(K, M, sigma: float, backend: str = "auto", *,
     sigma : float
         Shift; it must not be an eigenvalue of ``(K, M)``.  A small negative
         shift makes ``K - sigma M`` positive definite for free-free models.
-    backend : {"auto", "pardiso", "splu"}
+    backend : {"auto", "pardiso", "cholmod", "splu"}
         Factorization backend.
     positive_definite : bool
         Passed to :func:`factorize` (true for ``sigma < 0`` with ``K``, ``M``
@@ -342,3 +441,62 @@ def shift_invert_operator(K, M, sigma: float, backend: str = "auto", *,
     )
     op.factorization = fac
     return op
+
+
+def updated_solve(fac: Factorization, U: np.ndarray, c: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+    """Solve with ``A + U diag(c) U^T`` from a factorization of ``A`` (Woodbury identity).
+
+    ``(A + U C U^T)^-1 = A^-1 - A^-1 U (C^-1 + U^T A^-1 U)^-1 U^T A^-1``:
+    one block solve with the ``r`` columns of ``U`` up front, then each
+    right-hand side costs one solve with ``A`` and an ``r x r`` solve, so a
+    low-rank change of the matrix (a few fictitious masses) needs no second
+    factorization.
+
+    Parameters
+    ----------
+    fac : Factorization
+        Factors of ``A``; it must stay open while the returned function is used.
+    U : ndarray, shape (n, r)
+        Update directions.
+    c : ndarray, shape (r,)
+        Non-zero update weights.
+
+    Returns
+    -------
+    callable
+        ``X -> (A + U diag(c) U^T)^-1 X`` for ``X`` of shape ``(n,)`` or ``(n, k)``.
+
+    Raises
+    ------
+    ValueError
+        Shapes do not match, a weight is zero, or the updated matrix is
+        numerically singular.
+
+    Examples
+    --------
+    >>> import scipy.sparse as sp
+    >>> f = factorize(sp.diags([2.0, 4.0]).tocsr(), backend="splu")
+    >>> s = updated_solve(f, np.array([[1.0], [0.0]]), np.array([2.0]))
+    >>> s(np.array([4.0, 4.0])).tolist()
+    [1.0, 1.0]
+    """
+    U = np.asarray(U, dtype=np.float64)
+    c = np.asarray(c, dtype=np.float64).ravel()
+    if U.ndim != 2 or U.shape[0] != fac.shape[0] or c.shape != (U.shape[1],):
+        raise ValueError(f"U: expected shape ({fac.shape[0]}, r) with r = len(c), got {U.shape}, c {c.shape}")
+    if not np.all(np.isfinite(c)) or np.any(c == 0):
+        raise ValueError("c: update weights must be finite and non-zero")
+    if U.shape[1] == 0:
+        return fac.solve
+    AU = fac.solve(U)
+    cap = np.diag(1.0 / c) + U.T @ AU
+    cap = 0.5 * (cap + cap.T)
+    if np.linalg.cond(cap) > 1e12:
+        raise ValueError("U: the updated matrix is numerically singular")
+    lu = np.linalg.inv(cap)
+
+    def solve(X: np.ndarray) -> np.ndarray:
+        AX = fac.solve(X)
+        return AX - AU @ (lu @ (U.T @ AX))
+
+    return solve
