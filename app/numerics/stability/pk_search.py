@@ -1,7 +1,7 @@
 """p-k flutter and divergence: crossings located on the tracked p-k branches of :mod:`.pk`.
 
 Flutter by the Illinois method on the sign changes of ``Re(s)``; divergence from the static
-``det(GK + q Q(0)) = 0`` (the Eq. 14 sign) by Brent's method.
+``det(GK + q Q(0)) = 0`` (the Eq. 14 sign) as a generalized eigenproblem.
 
 Flutter points are the sign changes of ``Re(s)`` of a branch between sweep
 points, located for all branches at once by the Illinois (modified regula
@@ -10,7 +10,9 @@ between the bracket ends and must stay on that branch.  A bracket that
 loses its branch is re-examined by re-tracking the branch through a finer
 grid; a sign change that does not survive this is not reported.
 Divergence (a real root through ``s = 0``) is the static condition
-``det(GK + q Q(0)) = 0``.  The crossing report is
+``det(GK + q Q(0)) = 0``, solved as the generalized eigenproblem
+``GK x = q (-Q(0)) x`` (:func:`static_divergence`): only its real roots count,
+so a pair of real eigenvalues of ``K_bar`` turning complex is no crossing.  The crossing report is
 :class:`~app.numerics.stability.results.Crossing`, shared with the state-space search.
 """
 
@@ -19,13 +21,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import brentq
+import scipy.linalg
 
 from .crossing import _crossing_record
 from .pk import _ISOLATION, _PK, PKLocus, _grid, _separation, _setup, _sweep
 from .results import FlutterResult
 
-__all__ = ["pk_flutter"]
+__all__ = ["pk_flutter", "static_divergence"]
 
 #: Sub-intervals when a detected sign change is re-examined by re-tracking.
 _RETRACK = 8
@@ -174,46 +176,113 @@ def _flutter_crossings(pk: _PK, loc: PKLocus, XI, q_lo, q_hi, q_rtol):
     return out
 
 
+def static_divergence(GK, Q0, q_lo, q_hi, q_rtol=1e-6, GM=None, damping=None):
+    """Static divergence pressures: the real roots of ``det(GK + q Q(0)) = 0`` in ``[q_lo, q_hi]``.
+
+    ``K_bar(q) = GK + q Q(0)`` is the aeroelastic stiffness at ``s = 0`` in the
+    Eq. 14 sign (aerodynamics on the left-hand side).  Its determinant
+    vanishes exactly where ``GK x = q (-Q(0)) x``, so the candidates are the
+    finite real positive eigenvalues of that generalized problem (one QZ
+    factorization; a singular ``Q(0)``, e.g. plunge columns without steady
+    force, gives infinite eigenvalues, which are dropped).  Complex eigenvalues
+    are not divergence: a pair of real roots of ``K_bar`` meeting and leaving
+    the real axis does not pass through ``s = 0``.  Each candidate is polished
+    by Newton steps on the null vectors of ``K_bar`` to ``|dq| <= q_rtol q``.
+
+    Direction: near ``s = 0`` and ``q = q_D`` the Eq. 14 determinant reduces,
+    with ``x, y`` the right and left null vectors of ``K_bar(q_D)``, to
+    ``s^2 y^T GM x + s y^T B x + (q - q_D) y^T Q(0) x = 0`` with ``B`` the
+    ``s``-coefficient at ``s = 0`` (structural damping plus the aerodynamic
+    damping ``q (b/V) dQ/ds_bar(0)``).  The small root moves at
+    ``ds/dq = -y^T Q(0) x / y^T B x``: positive is destabilizing.  Without
+    damping (``y^T B x = 0``) the pair ``s = +/- sqrt(-(q - q_D) y^T Q(0) x /
+    y^T GM x)`` turns real for ``q > q_D`` when ``y^T Q(0) x / y^T GM x < 0``.
+
+    Parameters
+    ----------
+    GK : ndarray, shape (n, n)
+        Generalized stiffness.
+    Q0 : ndarray, shape (n, n)
+        ``Q(ik)`` at ``k = 0`` (real part used), internal sign.
+    q_lo, q_hi : float
+        Dynamic-pressure range searched.
+    q_rtol : float, optional
+        Relative tolerance of the located pressures.
+    GM : ndarray, shape (n, n), optional
+        Generalized mass (identity if omitted), for the direction.
+    damping : callable, optional
+        ``q -> B(q)``, the ``s``-coefficient of the Eq. 14 matrix at ``s = 0``
+        (shape (n, n)), for the direction; zero if omitted.
+
+    Returns
+    -------
+    list of (q_D, rising, x) tuples
+        Ascending ``q_D``; ``rising`` is True for a destabilizing crossing;
+        ``x`` the unit right null vector of ``K_bar(q_D)``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> GK = np.diag([1.0, 4.0]); Q0 = np.array([[0.0, 0.0], [0.0, -2.0]])
+    >>> [(round(q, 12), r) for q, r, _ in static_divergence(GK, Q0, 0.0, 10.0)]
+    [(2.0, True)]
+    """
+    GK = np.asarray(GK, dtype=float)
+    Q0 = np.asarray(Q0).real.astype(float)
+    n = GK.shape[0]
+    GM = np.eye(n) if GM is None else np.asarray(GM, dtype=float)
+    alpha, beta = scipy.linalg.eig(GK, -Q0, right=False, homogeneous_eigvals=True)
+    scale = max(np.abs(GK).max(), 1e-300) / max(np.abs(Q0).max(), 1e-300)
+    out = []
+    with np.errstate(divide="ignore", invalid="ignore"):
+        q = alpha / beta
+    finite = np.isfinite(q) & (np.abs(beta) > 1e-14 * np.abs(alpha))
+    real = finite & (np.abs(q.imag) <= 1e-8 * np.abs(q) + 1e-14 * scale)
+    cand = np.sort(q[real & (q.real > 0.0)].real)
+    for qc in cand:
+        if not (q_lo * (1 - q_rtol) <= qc <= q_hi * (1 + q_rtol)):
+            continue
+        x = y = None
+        for _ in range(6):
+            Kb = GK + qc * Q0
+            u, _sv, vh = np.linalg.svd(Kb)
+            x, y = vh[-1], u[:, -1]
+            d = y @ Q0 @ x
+            if d == 0.0:
+                break
+            dq = -(y @ Kb @ x) / d
+            qc = qc + dq
+            if abs(dq) <= 0.01 * q_rtol * abs(qc):
+                break
+        if not (q_lo <= qc <= q_hi) or any(abs(qc - o[0]) <= q_rtol * qc for o in out):
+            continue
+        yQx = y @ Q0 @ x
+        B = np.zeros((n, n)) if damping is None else np.asarray(damping(qc), dtype=float)
+        yBx, yMx = y @ B @ x, y @ GM @ x
+        if abs(yBx) > 1e-12 * max(np.abs(B).max(), 1e-300) and B.any():
+            rising = -yQx / yBx > 0.0
+        else:
+            rising = yQx / yMx < 0.0
+        out.append((float(qc), bool(rising), x))
+    return out
+
+
 def _divergence_crossings(pk: _PK, qs, q_lo, q_hi, q_rtol):
-    """Static divergence: a real eigenvalue of ``K_bar = GK + q Q(0)`` through zero."""
+    """Static divergence of the p-k model: :func:`static_divergence` on ``GK`` and ``Q(0)``."""
     if pk.gaf.k_min > 0.0:
         return []
     Q0 = pk.gaf(np.array([0.0]))[0].real
+    # Q(ik) ~ Q(0) + ik dQ/dk: the aerodynamic damping at s = 0 is q (b/V) Im dQ/dk(0).
+    Q1 = pk.gaf.eval(np.array([0.0]))[1][0].imag
 
-    def mu(q):
-        return np.linalg.eigvals(pk.GK + q * Q0)
+    def damping(q):
+        return pk.GB + q * pk.b / float(pk.V(q)) * Q1
 
     out = []
-    M = np.linalg.eigvals(pk.GK + qs[:, None, None] * Q0)
-    scale = np.abs(M).max()
-    floor = 1e-9 * max(scale, 1e-300)
-    for i in range(qs.size - 1):
-        ma, mb = M[i], M[i + 1]
-        ra = np.sort(ma[np.abs(ma.imag) <= 1e-12 * scale].real)
-        rb = np.sort(mb[np.abs(mb.imag) <= 1e-12 * scale].real)
-        na, nb = int(np.sum(ra < -floor)), int(np.sum(rb < -floor))
-        if na == nb:
-            continue
-        # The real eigenvalue nearest zero at the left end is the one crossing.
-        mu_a = ra[np.argmin(np.abs(ra))] if ra.size else 0.0
-
-        def f(qq, _mu_a=mu_a, _qa=qs[i]):
-            m_ = mu(qq)
-            r = m_[np.abs(m_.imag) <= 1e-12 * scale].real
-            return r[np.argmin(np.abs(r - _mu_a * (1 - (qq - _qa) / (qs[i + 1] - _qa))))]
-
-        try:
-            qc = brentq(f, qs[i], qs[i + 1], xtol=0.5 * q_rtol * max(qs[i], 1e-300), rtol=max(0.5 * q_rtol, 1e-15))
-        except ValueError:
-            qc = 0.5 * (qs[i] + qs[i + 1])
-        if not (q_lo <= qc <= q_hi):
-            continue
-        Kb = pk.GK + qc * Q0
-        _, _, vh = np.linalg.svd(Kb)
-        xi = vh[-1]
+    for qc, rising, xi in static_divergence(pk.GK, Q0, q_lo, q_hi, q_rtol, GM=pk.GM, damping=damping):
         corr = np.abs(pk.chi.T @ pk.GM @ xi)
         j = int(np.argmax(corr))
-        out.append(_crossing_record("divergence", nb > na, qc, float(pk.V(qc)), pk.rho, 0.0, pk.b, 0j,
+        out.append(_crossing_record("divergence", rising, qc, float(pk.V(qc)), pk.rho, 0.0, pk.b, 0j,
                                     float("nan"), xi, j + 1, "structural", pk.omega0[j], None, "p-k", q_rtol))
     return out
 
