@@ -77,6 +77,9 @@ class Settings(BaseSettings):
     default_error_threshold: float = Field(
         0.002, gt=0, description="Estimated relative frequency error above which a mode is flagged."
     )
+    flutter_error_threshold: float = Field(
+        0.01, gt=0, description="Estimated relative error of a crossing's dynamic pressure above which it is flagged."
+    )
     rate_limit_per_second: float = Field(200.0, ge=0, description="Sustained requests/s per API key (0: off).")
     rate_limit_burst: int = Field(400, ge=1, description="Requests per API key allowed at once.")
     heavy_concurrency: int = Field(

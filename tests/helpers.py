@@ -108,3 +108,26 @@ def embedded_server(data_dir, timeout: float = 120.0):  # noqa: ANN001, ANN201
         except subprocess.TimeoutExpired:
             os.killpg(proc.pid, signal.SIGKILL)
         log.close()
+
+
+def direct_pk(wing, k_theta: float, *, n_modes: int = 16, V_range=(0.0, 110.0), rho: float = 1.225):  # noqa: ANN001, ANN201
+    """Direct reference of a store-wing spring case: p-k on the actual structure's lowest modes.
+
+    The lowest ``n_modes`` modes of ``(K + Delta K, M)`` (no fictitious
+    masses, mass-normalized, modal damping ``2 zeta omega``) with the
+    tabulated strip-theory GAFs of the bundled example projected on them;
+    returns the :class:`~app.numerics.stability.FlutterResult` and the modal
+    matrices ``(omega, Q_modal)``.
+    """
+    import numpy as np
+
+    from app.examples.bundled import example_aero
+    from app.examples.wing_aero import ZETA, _direct_modes
+    from app.numerics.stability import pk_flutter
+
+    ex = example_aero(wing)
+    w, phi = _direct_modes(wing, k_theta, n_modes)
+    Qm = np.einsum("ia,kij,jb->kab", phi, ex["Q"], phi)
+    res = pk_flutter(np.eye(n_modes), np.diag(2 * ZETA * w), np.diag(w**2), ex["k"], Qm, ex["semichord"],
+                     V_range=V_range, condition="matched", rho=rho)
+    return res, w, Qm

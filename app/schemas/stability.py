@@ -69,6 +69,12 @@ class FlutterQuery(BaseModel):
     q_rtol: float = Field(1e-6, gt=0, le=1e-2, description="Relative tolerance of located crossings.")
     loop: Literal["open", "closed"] = Field("open", description="closed: the model's control system in the loop.")
     law: LawSpec | None = Field(None, description="closed loop: override the model's control law (e.g. other gains).")
+    estimates: bool = Field(
+        True, description="Per open-loop crossing: estimated relative error of q and ω (flagged above "
+        "error_threshold) and the sensitivities dq/dp, dω/dp to every variation parameter.")
+    error_threshold: float | None = Field(
+        None, gt=0, description="Estimated relative error of q above which a crossing is flagged (default: the "
+        "server's flutter_error_threshold, 1 %).")
 
 
 class RootLocusQuery(FlutterQuery):

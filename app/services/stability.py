@@ -150,6 +150,10 @@ def flutter(ctx: Context, tenant_id: str, model_id: str, body: FlutterQuery) -> 
     vals = values_matrix(entry, variation=body.variation)
     res = _solve_flutter(entry, body, vals)
     crossings = [crossing_out(c) for c in res.crossings]
+    if body.estimates:
+        from app.services.flutter_trust import annotate
+
+        annotate(entry, body, vals, res, crossings, body.error_threshold or ctx.settings.flutter_error_threshold)
     first_f = next((c for c in crossings if c["type"] == "flutter" and c["direction"] == "destabilizing"), None)
     first_d = next((c for c in crossings if c["type"] == "divergence" and c["direction"] == "destabilizing"), None)
     return {

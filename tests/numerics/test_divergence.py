@@ -16,7 +16,6 @@ from scipy.optimize import brentq
 
 from app.examples.wing import make_wing_store
 from app.examples.wing_aero import (
-    ZETA,
     _direct_modes,
     default_k_table,
     flight_condition,
@@ -28,6 +27,7 @@ from app.numerics.rfa import fit_roger
 from app.numerics.stability import flutter_search, pk_flutter
 from app.numerics.statespace import AeroelasticSystem
 from app.numerics.theodorsen import typical_section_gaf, typical_section_model
+from tests.helpers import direct_pk
 
 
 def _det_roots(GK, Q0, q_hi, n=4000):
@@ -70,14 +70,10 @@ def wing_case():
 def test_wing_pk_divergence_is_the_direct_static_divergence(wing_case, ratio):
     # At 3 % of the nominal spring two real eigenvalues of K_bar meet and turn complex
     # below 110 m/s; the old sign count reported them as two extra divergences.
-    wing, k, b, Q = wing_case
+    wing = wing_case[0]
     fc = flight_condition()
-    w, phi = _direct_modes(wing, ratio * wing.k_theta, 12)
-    Qm = np.einsum("ia,kij,jb->kab", phi, Q, phi)
-    GK = np.diag(w**2)
-    res = pk_flutter(np.eye(12), np.diag(2 * ZETA * w), GK, k, Qm, b, V_range=fc.V_range, condition="matched",
-                     rho=fc.rho)
-    ref = _det_roots(GK, Qm[0].real, fc.q_range[1])
+    res, w, Qm = direct_pk(wing, ratio * wing.k_theta, n_modes=12)
+    ref = _det_roots(np.diag(w**2), Qm[0].real, fc.q_range[1])
     div = [c for c in res.crossings if c.kind == "divergence"]
     assert len(ref) == 1 and len(div) == 1, (ref, res.crossings)
     assert div[0].direction == "destabilizing"

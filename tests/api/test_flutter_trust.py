@@ -1,0 +1,71 @@
+"""Flutter answers carry an error estimate and parameter sensitivities; both checked independently.
+
+* The estimate against the direct reference: p-k on the lowest 16 modes of
+  the actual FE structure with the tabulated GAFs projected on them (no
+  fictitious masses, no rational approximation).
+* The sensitivities against central finite differences of the service's
+  own answers.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tests.api.test_aero_stability import aero_model  # noqa: F401  (fixture)
+from tests.helpers import direct_pk
+
+FLIGHT = {"condition": "matched", "density": 1.225, "V_range": [1.0, 110.0]}
+
+
+def _flutter(client, mid, **body):  # noqa: ANN001, ANN003, ANN202
+    r = client.post(f"/v1/models/{mid}/flutter", json={"flight": FLIGHT, **body})
+    assert r.status_code == 200, r.text
+    return r.json()
+
+
+def test_flutter_error_estimate_against_direct_solutions(client, aero_model):  # noqa: ANN001, F811
+    wing, _defn, mid = aero_model
+    checked = 0
+    for ratio in (0.03, 0.1, 1.0, 21.0):
+        kt = ratio * wing.k_theta
+        out = _flutter(client, mid, variation={"k_theta": kt})
+        for c in out["crossings"]:
+            e = c["error_estimate"]
+            assert e["q_relative"] is not None and e["q_relative"] >= 0
+            assert e["flagged"] == (e["q_relative"] > 0.01) and e["threshold"] == 0.01
+        f = out["flutter"]
+        ref = direct_pk(wing, kt)[0].flutter
+        actual = f["dynamic_pressure"] / ref.q - 1
+        est = f["error_estimate"]["q_relative"]
+        if abs(actual) > 5e-4:
+            checked += 1
+            assert abs(actual) / 3 <= est <= 3 * abs(actual), (ratio, actual, f["error_estimate"])
+    assert checked >= 2  # measured: 0.72 % and 0.44 % at 3 % and 10 % of the nominal spring
+    # A tighter threshold flags the same answer; estimates can be switched off.
+    tight = _flutter(client, mid, variation={"k_theta": 0.03 * wing.k_theta}, error_threshold=1e-4)
+    assert tight["flutter"]["error_estimate"]["flagged"] is True
+    plain = _flutter(client, mid, estimates=False)
+    assert "error_estimate" not in plain["flutter"] and "sensitivities" not in plain["flutter"]
+
+
+@pytest.mark.parametrize("method", ["state_space", "pk"])
+def test_flutter_sensitivities_match_central_differences(client, aero_model, method):  # noqa: ANN001, F811
+    wing, _defn, mid = aero_model
+    kt = 0.1 * wing.k_theta
+    h = 1e-3 * kt
+    base = _flutter(client, mid, variation={"k_theta": kt}, method=method, q_rtol=1e-10)
+    plus = _flutter(client, mid, variation={"k_theta": kt + h}, method=method, q_rtol=1e-10, estimates=False)
+    minus = _flutter(client, mid, variation={"k_theta": kt - h}, method=method, q_rtol=1e-10, estimates=False)
+    for kind in ("flutter", "divergence"):
+        c, cp, cm = base[kind], plus[kind], minus[kind]
+        assert c is not None and cp is not None and cm is not None, kind
+        s = c["sensitivities"]
+        fd_q = (cp["dynamic_pressure"] - cm["dynamic_pressure"]) / (2 * h)
+        assert s["dq_dp"]["k_theta"] == pytest.approx(fd_q, rel=0.01), (kind, s, fd_q)
+        if kind == "flutter":
+            fd_w = (cp["omega_rad_s"] - cm["omega_rad_s"]) / (2 * h)
+            assert s["domega_dp"]["k_theta"] == pytest.approx(fd_w, rel=0.01), (s, fd_w)
+            assert abs(fd_q) * kt > 1e-3 * c["dynamic_pressure"]  # a sensitivity worth checking
+        else:
+            assert s["domega_dp"]["k_theta"] == 0.0
