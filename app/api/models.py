@@ -130,6 +130,7 @@ def frequencies(
         mode_shape_dofs=body.mode_shape_dofs,
         n_modes=body.n_modes,
         error_threshold=body.error_threshold,
+        sensitivities=body.sensitivities,
     )
     # A 10^4-case batch is ~10^6 numbers: orjson writes numpy arrays directly,
     # ~20x faster than converting them to Python lists for a response model.

@@ -326,6 +326,9 @@ class FrequencyQuery(BaseModel):
     mode_shape_dofs: list[DofRef] | None = Field(None, max_length=1000, description="Return φ_b χ_a at these DOFs.")
     n_modes: int | None = Field(None, ge=1, description="Return only the lowest n modes.")
     error_threshold: float | None = Field(None, gt=0)
+    sensitivities: bool = Field(
+        False, description="Also return domega_dp (rad/s per unit of each parameter, shape n_cases x n_modes x "
+        "n_parameters), eigenvalue sensitivities of Eq. 23.")
 
     @model_validator(mode="after")
     def _one(self) -> "FrequencyQuery":

@@ -209,8 +209,13 @@ def frequencies(
     mode_shape_dofs: list[DofRef] | None = None,
     n_modes: int | None = None,
     error_threshold: float | None = None,
+    sensitivities: bool = False,
 ) -> dict[str, Any]:
     """Natural frequencies of actual cases (Eqs. 16, 17, 23) with error estimates.
+
+    With ``sensitivities``, ``domega_dp`` (n_cases, n_modes, P) holds the
+    eigenvalue sensitivities ``d omega / dp`` (rad/s per unit of each
+    parameter, ``entry.names`` order; null for a rigid-body mode).
 
     Arrays in the result are numpy arrays of shape (n_cases, n_modes); the
     HTTP layer serializes them directly.
@@ -242,6 +247,12 @@ def frequencies(
     unstable = getattr(sol, "unstable", None)
     if unstable is not None:
         out["unstable"] = c(np.asarray(unstable))
+    if sensitivities:
+        from app.numerics.sensitivity import frequency_sensitivity
+
+        red = entry.reduced
+        dw = frequency_sensitivity(np.asarray(sol.chi_a), np.asarray(sol.lambda_a), red.dM_b, red.dK_b)
+        out["domega_dp"] = c(dw[:, :m])
     if dofs is not None:
         out["mode_shapes"] = {"dofs": dofs, "values": c(np.asarray(sol.mode_shapes)[:, :, :m])}
     return out

@@ -69,3 +69,22 @@ def test_flutter_sensitivities_match_central_differences(client, aero_model, met
             assert abs(fd_q) * kt > 1e-3 * c["dynamic_pressure"]  # a sensitivity worth checking
         else:
             assert s["domega_dp"]["k_theta"] == 0.0
+
+
+def test_frequency_sensitivities_match_central_differences(client, aero_model):  # noqa: ANN001, F811
+    wing, _defn, mid = aero_model
+    kt = 0.3 * wing.k_theta
+    h = 1e-4 * kt
+    r = client.post(f"/v1/models/{mid}/frequencies",
+                    json={"batch": {"k_theta": [kt, kt + h, kt - h]}, "n_modes": 8, "sensitivities": True})
+    assert r.status_code == 200, r.text
+    out = r.json()
+    w = np.asarray(out["omega_rad_s"])
+    d = np.asarray(out["domega_dp"], dtype=float)
+    assert d.shape == (3, 8, 1)
+    fd = (w[1] - w[2]) / (2 * h)
+    # The spring moves the store-pitch modes; the others barely (|dw/dp| kt < 1e-6 w: round-off there).
+    big = np.abs(fd) * kt > 1e-3 * w[0]
+    assert big.sum() >= 2
+    np.testing.assert_allclose(d[0, big, 0], fd[big], rtol=0.01)
+    assert "domega_dp" not in client.post(f"/v1/models/{mid}/frequencies", json={"variation": {}}).json()
