@@ -11,7 +11,8 @@ from app.api.deps import get_ctx, get_principal
 from app.api.pagination import Limit, Offset, page
 from app.db.models import Job, Model
 from app.errors import Conflict
-from app.schemas.models import FrequencyQuery, JobOut, ModelCreate, ModelOut, ValidationCreate
+from app.schemas.models import FrequencyQuery, JobOut, ModelCreate, ModelOut
+from app.schemas.validation import ValidationRequest
 from app.services import jobs as jobq
 from app.services import models as svc
 from app.services import queries
@@ -140,7 +141,7 @@ def frequencies(
 @router.post("/models/{model_id}/validations", status_code=202, response_model=JobOut, summary="Check the FM model against a direct full-order solution")
 def create_validation(
     model_id: str,
-    body: ValidationCreate,
+    body: ValidationRequest,
     idempotency_key: Annotated[str | None, Header(description="Retries with the same key return the same job.")] = None,
     principal: Principal = Depends(get_principal),
     ctx: Context = Depends(get_ctx),
@@ -148,6 +149,10 @@ def create_validation(
     model, _ = svc.get_model(ctx, principal.tenant_id, model_id)
     if model.status != "ready":
         raise Conflict(f"model {model_id} is {model.status}; validations need a ready model", field="model_id")
+    if body.flutter is not None:
+        from app.services.validation_flutter import check_request
+
+        check_request(ctx, model, body.flutter.model_dump())
     if model.structure_id is None:
         raise Conflict("a model built from a modal basis has no finite-element model to validate against",
                        field="model_id")

@@ -516,4 +516,12 @@ def validate_model(ctx: Context, model_id: str, params: dict[str, Any], progress
         ],
         "max_abs_error_percent": float(np.max(np.abs(err))) if n_cmp else 0.0,
         "direct_solve_seconds": round(t_direct, 4),
+        **({"flutter": _validate_flutter(ctx, entry, defn, K, M, rd, vals, params["flutter"], progress)}
+           if params.get("flutter") else {}),
     }
+
+
+def _validate_flutter(ctx, entry, defn, K, M, rd, vals, block, progress):  # noqa: ANN001, ANN202
+    from app.services.validation_flutter import validate_flutter
+
+    return validate_flutter(ctx, entry, defn, K, M, rd, vals, block, progress)

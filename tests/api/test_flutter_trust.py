@@ -88,3 +88,41 @@ def test_frequency_sensitivities_match_central_differences(client, aero_model): 
     assert big.sum() >= 2
     np.testing.assert_allclose(d[0, big, 0], fd[big], rtol=0.01)
     assert "domega_dp" not in client.post(f"/v1/models/{mid}/frequencies", json={"variation": {}}).json()
+
+
+def test_flutter_validation_job_reproduces_the_direct_reference(client, ctx, aero_model):  # noqa: ANN001, F811
+    from worker.loop import run_once
+
+    wing, _defn, mid = aero_model
+    kt = 0.03 * wing.k_theta
+    body = {"variation": {"k_theta": kt}, "n_modes": 5, "flutter": {"flight": FLIGHT, "n_modes_direct": 16}}
+    r = client.post(f"/v1/models/{mid}/validations", json=body)
+    assert r.status_code == 202, r.text
+    assert run_once(ctx) == "succeeded"
+    res = client.get(f"/v1/jobs/{r.json()['id']}").json()["result"]["flutter"]
+    # The job's direct reference is the independent direct p-k of the same case (same modes, same table).
+    ref = direct_pk(wing, kt, V_range=(1.0, 110.0))[0]
+    assert res["n_modes_direct"] == 16
+    assert res["flutter"]["direct"]["dynamic_pressure"] == pytest.approx(ref.flutter.q, rel=1e-5)
+    assert res["flutter"]["direct"]["omega_rad_s"] == pytest.approx(ref.flutter.omega, rel=1e-5)
+    assert res["divergence"]["direct"]["dynamic_pressure"] == pytest.approx(ref.divergence.q, rel=1e-5)
+    # The service's side is the flutter endpoint's answer, with its estimate beside the actual error.
+    own = _flutter(client, mid, variation={"k_theta": kt})["flutter"]
+    f = res["flutter"]
+    assert f["service"]["dynamic_pressure"] == pytest.approx(own["dynamic_pressure"], rel=1e-9)
+    assert f["q_error"] == pytest.approx(own["dynamic_pressure"] / ref.flutter.q - 1, rel=1e-4)
+    assert f["omega_error"] == pytest.approx(own["omega_rad_s"] / ref.flutter.omega - 1, rel=1e-4)
+    assert f["q_error_estimate"] == own["error_estimate"]["q_relative"]
+    assert abs(f["q_error"]) / 3 <= f["q_error_estimate"] <= 3 * abs(f["q_error"])
+
+
+def test_flutter_validation_refuses_what_has_no_direct_reference(client, ctx):  # noqa: ANN001
+    from tests.helpers import is_problem, wing_model_definition, wing_structure
+    from worker.loop import run_once
+
+    wing, st = wing_structure(client)
+    mid = client.post("/v1/models", json=wing_model_definition(st["id"], wing)).json()["id"]
+    assert run_once(ctx) == "succeeded"
+    r = client.post(f"/v1/models/{mid}/validations", json={"flutter": {"flight": FLIGHT}})
+    is_problem(r, 422, "flutter")
+    assert "aerodynamics" in r.json()["detail"]

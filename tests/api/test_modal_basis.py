@@ -67,6 +67,11 @@ def test_modal_basis_model_matches_structure_model(client, ctx):  # noqa: ANN001
     fs = client.post(f"/v1/models/{sid}/frequencies", json={"variation": {"k_theta": kd}}).json()["frequency_hz"][0]
     assert np.allclose(out["frequency_hz"][0][:13], fs[:13], rtol=1e-7)
     is_problem(client.post(f"/v1/models/{mid}/validations", json={}), 409, "model_id")
+    # A flutter validation needs the FE structure's full-order modes: a clear 422, not a queued job.
+    flight = {"condition": "matched", "density": 1.225, "V_range": [1.0, 110.0]}
+    r = client.post(f"/v1/models/{mid}/validations", json={"flutter": {"flight": flight}})
+    is_problem(r, 422, "flutter")
+    assert "external modal basis" in r.json()["detail"]
 
     # Modal aerodynamics in the basis's own coordinates: Q_ff = phi_f^T Q phi_f.
     ex = example_aero(wing)
