@@ -38,6 +38,7 @@ per unit of the variation parameter.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Callable
 
@@ -60,18 +61,19 @@ def rfa_on_axis(rfa, n: int) -> Aero:
     """``k -> (Q~(ik), dQ~/dk)`` of an Eq. 13 approximation, structural block (first ``n`` rows/columns).
 
     ``Q~(s) = A0 + A1 s + A2 s^2 + D (s I - R)^-1 E s`` at ``s = ik``, so
-    ``dQ~/dk = i (A1 + 2 A2 s + D [(s - R)^-1 - s (s - R)^-2] E)``.
+    ``dQ~/dk = i (A1 + 2 A2 s + D [(s - R)^-1 - s (s - R)^-2] E)``.  The
+    callable takes an array of ``k`` (m,) and returns two arrays (m, n, n).
     """
     A0, A1, A2 = (np.asarray(getattr(rfa, a))[:n, :n] for a in ("A0", "A1", "A2"))
     D = np.asarray(rfa.D)[:n]
     E = np.asarray(rfa.E)[:, :n]
     R = np.asarray(rfa.R, dtype=float).ravel()
 
-    def aero(k: float):
-        s = 1j * float(k)
-        g = 1.0 / (s - R)
-        Q = A0 + A1 * s + A2 * s * s + (D * (g * s)) @ E
-        dQ = 1j * (A1 + 2.0 * A2 * s + (D * (g - s * g * g)) @ E)
+    def aero(k):
+        s = 1j * np.asarray(k, dtype=float)[:, None, None]
+        g = 1.0 / (s[:, :, 0] - R)                                   # (m, n_lags)
+        Q = A0 + A1 * s + A2 * s * s + (D[None] * (g * s[:, :, 0])[:, None, :]) @ E
+        dQ = 1j * (A1 + 2.0 * A2 * s + (D[None] * (g - s[:, :, 0] * g * g)[:, None, :]) @ E)
         return Q, dQ
 
     return aero
@@ -82,64 +84,106 @@ def table_on_axis(k_tab, Q_tab, n: int) -> Aero:
     from app.numerics.stability.pk import _Gaf
 
     gaf = _Gaf(k_tab, Q_tab, n)
-
-    def aero(k: float):
-        Q, dQ = gaf.eval(np.array([float(k)]))
-        return Q[0], dQ[0]
-
-    return aero
+    return lambda k: gaf.eval(np.asarray(k, dtype=float))
 
 
 @dataclass(frozen=True)
 class FlutterPerturbation:
-    """First-order response of one crossing ``(q, omega)`` to a perturbation ``dF`` of the flutter matrix.
+    """First-order response of crossings ``(q, omega)`` to perturbations ``dF`` of the flutter matrix.
+
+    One entry per crossing (leading axis ``m``).
 
     Attributes
     ----------
-    q, omega : float
-        The crossing (``omega = 0`` for divergence).
-    x, y : ndarray, complex, shape (n,)
-        Right and left null vectors of ``F(omega, q)`` (``F x = 0``, ``y^H F = 0``).
-    a_q, a_omega : complex
+    q, omega : ndarray, shape (m,)
+        The crossings (``omega = 0`` for divergence).
+    x, y : ndarray, complex, shape (m, n)
+        Unit right and left null vectors of ``F(omega, q)`` (``F x = 0``, ``y^H F = 0``).
+    a_q, a_omega : ndarray, complex, shape (m,)
         ``y^H F_q x`` and ``y^H F_omega x``.
-    residual : float
-        Smallest over largest singular value of ``F`` at the crossing (how
-        exactly the given point is a root).
+    sigma : ndarray, complex, shape (m,)
+        ``y^H F x`` (0 at an exact root).
+    residual : ndarray, shape (m,)
+        ``|sigma| / ||F||_1`` (how exactly the given point is a root).
     """
 
-    q: float
-    omega: float
+    q: np.ndarray
+    omega: np.ndarray
     x: np.ndarray
     y: np.ndarray
-    a_q: complex
-    a_omega: complex
-    residual: float
+    a_q: np.ndarray
+    a_omega: np.ndarray
+    sigma: np.ndarray
+    residual: np.ndarray
+
+    def solve(self, rhs) -> tuple[np.ndarray, np.ndarray]:
+        """``(dq, d omega)`` with ``a_q dq + a_omega d omega = rhs`` (complex, real unknowns), rhs (m, ...)."""
+        rhs = np.asarray(rhs, dtype=complex)
+        ex = (slice(None),) + (None,) * (rhs.ndim - 1)
+        aq, aw = self.a_q[ex], self.a_omega[ex]
+        det = aq.real * aw.imag - aw.real * aq.imag
+        static = (self.omega == 0.0)[ex]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            dq = np.where(static, rhs.real / aq.real, (rhs.real * aw.imag - rhs.imag * aw.real) / det)
+            dw = np.where(static, 0.0, (aq.real * rhs.imag - aq.imag * rhs.real) / det)
+        return dq, dw
 
     def response(self, dF) -> tuple[np.ndarray, np.ndarray]:
-        """``(dq, d omega)`` for perturbations ``dF`` of shape (..., n, n) (batched)."""
+        """``(dq, d omega)`` for perturbations ``dF``: shape (n, n) (the same for every crossing) or (m, ..., n, n)."""
         dF = np.asarray(dF)
-        rhs = -np.einsum("i,...ij,j->...", self.y.conj(), dF, self.x)
-        if self.omega == 0.0:
-            return rhs.real / self.a_q.real, np.zeros(rhs.shape)
-        M = np.array([[self.a_q.real, self.a_omega.real], [self.a_q.imag, self.a_omega.imag]])
-        sol = np.linalg.solve(M, np.stack([rhs.real, rhs.imag]).reshape(2, -1))
-        return sol[0].reshape(rhs.shape), sol[1].reshape(rhs.shape)
+        if dF.ndim == 2:
+            dF = np.broadcast_to(dF, (self.q.size,) + dF.shape)
+        rhs = -np.einsum("mi,m...ij,mj->m...", self.y.conj(), dF, self.x)
+        return self.solve(rhs)
 
 
-def flutter_perturbation(GM, GB, GK, aero: Aero, b: float, q: float, omega: float, *, rho: float | None = None,
+@functools.lru_cache(maxsize=8)
+def _start(n: int) -> np.ndarray:
+    """A generic start vector of the inverse iterations (not orthogonal to any null vector in practice)."""
+    v = np.linspace(1.0, 2.0, n) + 0.1j
+    v.flags.writeable = False
+    return v
+
+
+def _null_vectors(F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit right and left null vectors of (nearly) singular matrices ``F`` (m, n, n) by inverse iteration.
+
+    At a crossing located to ``q_rtol`` the smallest singular value is that
+    small relative to the others, so one step from a generic start gives
+    the null vectors to that relative accuracy (enough for first-order
+    estimates; on the table's matrix in :func:`_table_point` the Newton
+    steps themselves refine them); an exactly singular ``F`` falls back to
+    the SVD.
+    """
+    m, n = F.shape[0], F.shape[-1]
+    pair = np.concatenate([F, np.conj(np.swapaxes(F, -1, -2))])
+    v = np.broadcast_to(_start(n), (2 * m, n))[..., None]
+    try:
+        v = np.linalg.solve(pair, v)
+        v = v / np.sqrt(np.sum(np.abs(v) ** 2, axis=1, keepdims=True))
+        ok = bool(np.all(np.isfinite(v)))
+    except np.linalg.LinAlgError:
+        ok = False
+    if not ok:
+        u, _sv, vh = np.linalg.svd(F)
+        return vh[:, -1].conj(), u[:, :, -1]
+    return v[:m, :, 0], v[m:, :, 0]
+
+
+def flutter_perturbation(GM, GB, GK, aero: Aero, b: float, q, omega, *, rho: float | None = None,
                          V: float | None = None) -> FlutterPerturbation:
-    """Null vectors and flight-parameter derivatives of the flutter matrix at a crossing.
+    """Null vectors and flight-parameter derivatives of the flutter matrix at crossings, all at once.
 
     Parameters
     ----------
     GM, GB, GK : array_like, shape (n, n)
         Structural matrices of the case (Eqs. 16, 17, 21).
     aero : callable
-        ``k -> (Q(ik), dQ/dk)`` (:func:`rfa_on_axis`, :func:`table_on_axis`).
+        ``k (m,) -> (Q(ik), dQ/dk)``, each (m, n, n) (:func:`rfa_on_axis`, :func:`table_on_axis`).
     b : float
         Reference semichord.
-    q, omega : float
-        The crossing: dynamic pressure and frequency (rad/s, 0 for divergence).
+    q, omega : float or array_like, shape (m,)
+        The crossings: dynamic pressure and frequency (rad/s, 0 for divergence).
     rho, V : float
         Density (matched conditions, ``V = sqrt(2 q / rho)``) or the fixed airspeed.
 
@@ -151,32 +195,38 @@ def flutter_perturbation(GM, GB, GK, aero: Aero, b: float, q: float, omega: floa
     --------
     >>> import numpy as np
     >>> # GB = 0.02 I: q_F^2 = 0.02^2 (2.5 + d) + 1.5^2 and omega_F^2 = 2.5 + d for GK + d I
-    >>> A0 = np.array([[0.0, 1.0], [-1.0, 0.0]]); z = np.zeros((2, 2))
-    >>> aero = lambda k: (A0.astype(complex), z.astype(complex))
+    >>> A0 = np.array([[0.0, 1.0], [-1.0, 0.0]]); z = np.zeros((1, 2, 2))
+    >>> aero = lambda k: (np.broadcast_to(A0, (len(k), 2, 2)).astype(complex), z.astype(complex))
     >>> q_F = np.sqrt(0.02**2 * 2.5 + 1.5**2)
     >>> p = flutter_perturbation(np.eye(2), 0.02 * np.eye(2), np.diag([1.0, 4.0]), aero, 1.0, q_F, np.sqrt(2.5), V=1.0)
     >>> dq, dw = p.response(np.eye(2))
-    >>> bool(np.isclose(dq, 0.02**2 / (2 * q_F))), bool(np.isclose(dw, 0.5 / np.sqrt(2.5)))
+    >>> bool(np.isclose(dq[0], 0.02**2 / (2 * q_F))), bool(np.isclose(dw[0], 0.5 / np.sqrt(2.5)))
     (True, True)
     """
     GM, GB, GK = (np.asarray(a, dtype=float) for a in (GM, GB, GK))
-    q, omega = float(q), float(omega)
+    q = np.atleast_1d(np.asarray(q, dtype=float))
+    omega = np.broadcast_to(np.asarray(omega, dtype=float), q.shape).copy()
     if rho is not None:
-        V = float(np.sqrt(2.0 * q / float(rho)))
-    if V is None or not V > 0:
+        Vq = np.sqrt(2.0 * q / float(rho))
+    elif V is not None and float(V) > 0:
+        Vq = np.full(q.shape, float(V))
+    else:
         raise ValueError("V: a positive airspeed (or rho for matched conditions) is required")
-    k = omega * float(b) / V
+    k = omega * float(b) / Vq
     Q, dQ = aero(k)
-    F = -omega**2 * GM + 1j * omega * GB + GK + q * Q
-    u, sv, vh = np.linalg.svd(F)
-    x, y = vh[-1].conj(), u[:, -1]
-    dk_dq = -0.5 * k / q if (rho is not None and q > 0) else 0.0
-    F_q = Q + q * dk_dq * dQ
-    F_w = -2.0 * omega * GM + 1j * GB + q * (float(b) / V) * dQ
-    a_q = complex(y.conj() @ F_q @ x)
-    a_w = complex(y.conj() @ F_w @ x)
-    return FlutterPerturbation(q=q, omega=omega, x=x, y=y, a_q=a_q, a_omega=a_w,
-                               residual=float(sv[-1] / max(sv[0], 1e-300)))
+    w3, q3 = omega[:, None, None], q[:, None, None]
+    F = -(w3**2) * GM + 1j * w3 * GB + GK + q3 * Q
+    x, y = _null_vectors(F)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        dk_dq = np.where(q > 0, -0.5 * k / q, 0.0) if rho is not None else np.zeros(q.shape)
+    F_q = Q + (q * dk_dq)[:, None, None] * dQ
+    F_w = -2.0 * w3 * GM + 1j * GB + (q * float(b) / Vq)[:, None, None] * dQ
+    yc = y.conj()
+    quad = lambda A: np.einsum("mi,mij,mj->m", yc, A, x)  # noqa: E731
+    sigma = quad(F)
+    residual = np.abs(sigma) / np.maximum(np.abs(F).sum(axis=1).max(axis=1), 1e-300)
+    return FlutterPerturbation(q=q, omega=omega, x=x, y=y, a_q=quad(F_q), a_omega=quad(F_w), sigma=sigma,
+                               residual=residual)
 
 
 def structural_error_matrix(GM, chi_a, lambda_a, freq_error) -> np.ndarray:
@@ -200,40 +250,45 @@ def structural_error_matrix(GM, chi_a, lambda_a, freq_error) -> np.ndarray:
 
 
 def _table_point(GM, GB, GK, aero_table: Aero, b, q, omega, rho, V, max_steps):
-    """The flutter point of the same structure on ``aero_table``, by Newton steps from ``(q, omega)``.
+    """The flutter points of the same structure on ``aero_table``, by Newton steps from ``(q, omega)`` (m,).
 
     Each step is the first-order response (:class:`FlutterPerturbation`) of
-    the current point to the smallest singular value of the table's flutter
-    matrix: ``y^H (F_q dq + F_omega d omega) x = -sigma_min``.  The first
-    step alone is the first-order eigenvalue perturbation by the mismatch
-    ``q (Q_table - Q~)``; the following ones remove its second-order part
-    (a flat ``Re s(q)`` at the crossing makes that part large).
-    Returns ``(q, omega)`` or ``(nan, nan)`` when the steps do not settle.
+    the current points to the table's flutter matrix there:
+    ``y^H (F_q dq + F_omega d omega) x = -y^H F x``.  The first step alone is
+    the first-order eigenvalue perturbation by the mismatch ``q (Q_table -
+    Q~)``; the following ones remove its second-order part (a flat
+    ``Re s(q)`` at the crossing makes that part large).  Returns ``(q,
+    omega)``, NaN where the steps do not settle.
     """
-    q0, w0 = q, omega
+    q0, w0 = np.array(q, dtype=float), np.array(omega, dtype=float)
+    q, omega = q0.copy(), w0.copy()
+    act = np.ones(q.size, bool)
     for _ in range(max_steps):
-        p = flutter_perturbation(GM, GB, GK, aero_table, b, q, omega, rho=rho, V=None if rho is not None else V)
-        Vq = np.sqrt(2.0 * q / rho) if rho is not None else V
-        Q, _ = aero_table(omega * b / Vq)
-        F = -omega**2 * GM + 1j * omega * GB + GK + q * Q
-        sigma = complex(p.y.conj() @ F @ p.x)
-        if omega == 0.0:
-            dq, dw = -sigma.real / p.a_q.real, 0.0
-        else:
-            M = np.array([[p.a_q.real, p.a_omega.real], [p.a_q.imag, p.a_omega.imag]])
-            dq, dw = np.linalg.solve(M, [-sigma.real, -sigma.imag])
-        if not (np.isfinite(dq) and np.isfinite(dw)) or q + dq <= 0 or abs(dq) > 0.5 * q0 or omega + dw < 0:
-            return float("nan"), float("nan")
-        q, omega = q + float(dq), omega + float(dw)
-        if abs(dq) <= 1e-10 * q and abs(dw) <= 1e-10 * max(w0, 1.0):
+        i = np.flatnonzero(act)
+        if i.size == 0:
             break
+        p = flutter_perturbation(GM, GB, GK, aero_table, b, q[i], omega[i], rho=rho, V=V)
+        dq, dw = p.solve(-p.sigma)
+        bad = ~(np.isfinite(dq) & np.isfinite(dw)) | (q[i] + dq <= 0) | (np.abs(dq) > 0.5 * q0[i]) \
+            | (omega[i] + dw < 0)
+        q[i[bad]] = omega[i[bad]] = np.nan
+        act[i[bad]] = False
+        g = i[~bad]
+        q[g] += dq[~bad]
+        omega[g] += dw[~bad]
+        # An estimate needs two digits of the total move, not round-off: with quadratic
+        # convergence the step after one of 2 % of the move is far below it.
+        tq = np.maximum(1e-5 * q[g], 0.02 * np.abs(q[g] - q0[g]))
+        tw = np.maximum(1e-5 * omega[g], 0.02 * np.abs(omega[g] - w0[g]))
+        done = (np.abs(dq[~bad]) <= tq) & (np.abs(dw[~bad]) <= tw)
+        act[g[done]] = False
     return q, omega
 
 
-def flutter_error(GM, GB, GK, b: float, q: float, omega: float, *, dGK_structural: np.ndarray,
+def flutter_error(GM, GB, GK, b: float, q, omega, *, dGK_structural: np.ndarray,
                   aero_fit: Aero, aero_table: Aero | None = None, rho: float | None = None,
-                  V: float | None = None, max_steps: int = 6) -> dict:
-    """Estimated relative error of ``q_F`` and ``omega_F`` of a crossing: structural and aerodynamic parts.
+                  V: float | None = None, max_steps: int = 4, pert: FlutterPerturbation | None = None) -> dict:
+    """Estimated relative errors of ``q`` and ``omega`` of crossings: structural and aerodynamic parts.
 
     * Structural: the first-order response (left and right flutter
       eigenvectors) to the reduced model's stiffness error
@@ -250,39 +305,44 @@ def flutter_error(GM, GB, GK, b: float, q: float, omega: float, *, dGK_structura
     ----------
     GM, GB, GK : ndarray, shape (n, n)
         Structural matrices of the case.
-    b, q, omega : float
-        Semichord, and the crossing (``omega = 0`` for divergence).
+    b : float
+        Semichord.
+    q, omega : float or array_like, shape (m,)
+        The crossings (``omega = 0`` for divergence).
     dGK_structural : ndarray, shape (n, n)
         :func:`structural_error_matrix` of the case.
     aero_fit, aero_table : callable
-        ``k -> (Q, dQ/dk)`` of the model the crossing was found on and of
-        the tabulated data (None for a p-k crossing: no approximation).
+        ``k -> (Q, dQ/dk)`` of the model the crossings were found on and of
+        the tabulated data (None for p-k crossings: no approximation).
     rho, V : float
         Density (matched) or the fixed airspeed.
     max_steps : int
         Newton steps of the aerodynamic part.
+    pert : FlutterPerturbation, optional
+        :func:`flutter_perturbation` of the same crossings on ``aero_fit``, if the caller has it.
 
     Returns
     -------
-    dict
+    dict of ndarray, shape (m,)
         ``structural``, ``aerodynamic``: signed estimates of the answer's
         error ``(q - q_true) / q_true`` from each source; ``q``: their
         absolute sum (the estimated ``|q - q_true| / q_true``, NaN when a
-        part cannot be formed); ``omega``: the same for ``omega_F`` (NaN for
+        part cannot be formed); ``omega``: the same for ``omega`` (NaN for
         divergence).
     """
-    pert = flutter_perturbation(GM, GB, GK, aero_fit, b, q, omega, rho=rho, V=V)
-    dq_s, dw_s = (float(v) for v in pert.response(dGK_structural))
-    dq_a = dw_a = 0.0
+    if pert is None:
+        pert = flutter_perturbation(GM, GB, GK, aero_fit, b, q, omega, rho=rho, V=V)
+    q, omega = pert.q, pert.omega
+    dq_s, dw_s = pert.response(dGK_structural)
+    dq_a = dw_a = np.zeros(q.shape)
     if aero_table is not None:
         q_t, w_t = _table_point(GM, GB, GK, aero_table, b, q, omega, rho, V, max_steps)
         dq_a, dw_a = q_t - q, w_t - omega
     with np.errstate(invalid="ignore", divide="ignore"):
         # Errors of the answer, (q - q_true) / q_true with q_true = q + dq.
         rq_s, rq_a = -dq_s / (q + dq_s), -dq_a / (q + dq_a)
-        rw = (abs(dw_s) + abs(dw_a)) / omega if omega > 0 else float("nan")
-    return {"structural": float(rq_s), "aerodynamic": float(rq_a), "q": float(abs(rq_s) + abs(rq_a)),
-            "omega": float(rw)}
+        rw = np.where(omega > 0, (np.abs(dw_s) + np.abs(dw_a)) / omega, np.nan)
+    return {"structural": rq_s, "aerodynamic": rq_a, "q": np.abs(rq_s) + np.abs(rq_a), "omega": rw}
 
 
 def frequency_sensitivity(chi_a, lambda_a, dGM, dGK) -> np.ndarray:

@@ -36,8 +36,13 @@ def _steps(entry: CachedModel, v: np.ndarray) -> np.ndarray:
 
 
 def _matrix_derivatives(entry: CachedModel, vals: np.ndarray, damping: str):  # noqa: ANN202
-    """``dGM/dp, dGB/dp, dGK/dp`` of the case, shape (P, n, n) each."""
-    from app.numerics.aeroelastic import structural_matrices
+    """``dGM/dp, dGB/dp, dGK/dp`` of the case, shape (P, n, n) each.
+
+    ``GM_ba`` and ``GK_ba`` are linear in the values (Eqs. 16-17); ``GB_ba``
+    (Eq. 21) is differenced centrally on the Eq. 23 eigensolution of the
+    perturbed cases (no error estimate needed there).
+    """
+    from app.numerics.fm import damping_GB_ba
 
     red = entry.reduced
     dGM, dGK = np.asarray(red.dM_b, dtype=float), np.asarray(red.dK_b, dtype=float)
@@ -45,17 +50,34 @@ def _matrix_derivatives(entry: CachedModel, vals: np.ndarray, damping: str):  # 
     if damping == "GB_b" or P == 0:
         return dGM, np.zeros((P, n, n)), dGK
     h = _steps(entry, vals[0])
-    pm = np.repeat(vals, 2 * P, axis=0)
+    delta = np.repeat(vals - red.basic_values[None, :], 2 * P, axis=0)
     idx = np.arange(P)
-    pm[2 * idx, idx] += h
-    pm[2 * idx + 1, idx] -= h
-    _, GB, _ = structural_matrices(entry.solve(pm), np.asarray(red.GB_b), damping)
+    delta[2 * idx, idx] += h
+    delta[2 * idx + 1, idx] -= h
+    GM = np.eye(n) + np.tensordot(delta, dGM, axes=(1, 0))                       # Eq. 16
+    GK = np.diag(red.omega_b**2) + np.tensordot(delta, dGK, axes=(1, 0))         # Eq. 17
+    L = np.linalg.cholesky(GM)
+    Li = np.linalg.inv(L)
+    lam, Y = np.linalg.eigh(Li @ GK @ np.swapaxes(Li, 1, 2))
+    chi = np.swapaxes(Li, 1, 2) @ Y                                              # Eq. 19
+    GB = damping_GB_ba(GM, chi, np.sqrt(np.maximum(lam, 0.0)), red.zeta)         # Eq. 21
     dGB = (GB[0::2] - GB[1::2]) / (2.0 * h[:, None, None])
     return dGM, dGB, dGK
 
 
+def _table(entry: CachedModel, n: int):  # noqa: ANN202
+    """The table's spline on the structural block, built once per cached model."""
+    from app.numerics.sensitivity import table_on_axis
+
+    t = getattr(entry, "_gaf_on_axis", None)
+    if t is None:
+        t = table_on_axis(entry.aero.k, entry.aero.Q_b, n)
+        entry._gaf_on_axis = t  # the entry is per build version, so is the table
+    return t
+
+
 def annotate(entry: CachedModel, body, vals: np.ndarray, res, out: list[dict[str, Any]],  # noqa: ANN001
-             threshold: float) -> None:
+             threshold: float, solution=None) -> None:  # noqa: ANN001
     """Add ``error_estimate`` and ``sensitivities`` to the crossing records ``out`` (same order as ``res``)."""
     from app.numerics.aeroelastic import structural_matrices
     from app.numerics.sensitivity import (
@@ -63,7 +85,6 @@ def annotate(entry: CachedModel, body, vals: np.ndarray, res, out: list[dict[str
         flutter_perturbation,
         rfa_on_axis,
         structural_error_matrix,
-        table_on_axis,
     )
 
     if body.loop == "closed":
@@ -72,34 +93,39 @@ def annotate(entry: CachedModel, body, vals: np.ndarray, res, out: list[dict[str
             rec["sensitivities"] = None
         return
     aero = entry.aero
-    sol = entry.solve(vals)
+    sol = solution if solution is not None else entry.solve(vals)
     GM, GB, GK = (a[0] for a in structural_matrices(sol, np.asarray(entry.reduced.GB_b), body.damping))
     n = GM.shape[0]
-    table = table_on_axis(aero.k, aero.Q_b, n)
+    table = _table(entry, n)
     pk = body.method == "pk"
     fit = table if pk else rfa_on_axis(aero.rfa, n)
     dGK_err = structural_error_matrix(sol.GM_ba[0], sol.chi_a[0], sol.lambda_a[0], sol.error[0])
     dGM, dGB, dGK = _matrix_derivatives(entry, vals, body.damping)
-    for c, rec in zip(res.crossings, out):
-        omega = 0.0 if c.kind == "divergence" else float(c.omega)
-        kw = {"rho": c.rho} if c.rho is not None else {"V": float(c.V)}
-        with np.errstate(all="ignore"):
-            est = flutter_error(GM, GB, GK, aero.b, float(c.q), omega, dGK_structural=dGK_err, aero_fit=fit,
-                                aero_table=None if pk else table, **kw)
-            pert = flutter_perturbation(GM, GB, GK, fit, aero.b, float(c.q), omega, **kw)
-            dF = -omega**2 * dGM + 1j * omega * dGB + dGK
-            dq, dw = pert.response(dF) if dF.shape[0] else (np.zeros(0), np.zeros(0))
+    cs = list(res.crossings)
+    if not cs:
+        return
+    q = np.array([c.q for c in cs], dtype=float)
+    omega = np.array([0.0 if c.kind == "divergence" else c.omega for c in cs], dtype=float)
+    kw = {"rho": cs[0].rho} if cs[0].rho is not None else {"V": float(cs[0].V)}
+    with np.errstate(all="ignore"):
+        pert = flutter_perturbation(GM, GB, GK, fit, aero.b, q, omega, **kw)
+        est = flutter_error(GM, GB, GK, aero.b, q, omega, dGK_structural=dGK_err, aero_fit=fit,
+                            aero_table=None if pk else table, pert=pert, **kw)
+        w4 = omega[:, None, None, None]
+        dF = -(w4**2) * dGM + 1j * w4 * dGB + dGK                      # (m, P, n, n)
+        dq, dw = pert.response(dF)
+    for i, rec in enumerate(out):
         rec["error_estimate"] = {
-            "q_relative": _num(est["q"]),
-            "omega_relative": _num(est["omega"]),
-            "structural": _num(est["structural"]),
-            "aerodynamic": _num(est["aerodynamic"]),
+            "q_relative": _num(est["q"][i]),
+            "omega_relative": _num(est["omega"][i]),
+            "structural": _num(est["structural"][i]),
+            "aerodynamic": _num(est["aerodynamic"][i]),
             "threshold": float(threshold),
-            "flagged": bool(not (est["q"] <= threshold)),
+            "flagged": bool(not (est["q"][i] <= threshold)),
         }
         rec["sensitivities"] = {
-            "dq_dp": {name: _num(v) for name, v in zip(entry.names, np.atleast_1d(dq))},
-            "domega_dp": {name: _num(v) for name, v in zip(entry.names, np.atleast_1d(dw))},
+            "dq_dp": {name: _num(v) for name, v in zip(entry.names, dq[i])},
+            "domega_dp": {name: _num(v) for name, v in zip(entry.names, dw[i])},
         }
 
 

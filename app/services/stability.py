@@ -48,10 +48,12 @@ def _flight_kwargs(f: Flight) -> dict[str, Any]:
     return kw
 
 
-def _matrices(entry: CachedModel, vals: np.ndarray, damping: str):  # noqa: ANN202
+def _matrices(entry: CachedModel, vals: np.ndarray, damping: str, keep: dict | None = None):  # noqa: ANN202
     from app.numerics.aeroelastic import structural_matrices
 
     sol = entry.solve(vals)
+    if keep is not None:
+        keep["solution"] = sol  # reused by the crossing estimates
     return structural_matrices(sol, np.asarray(entry.reduced.GB_b), damping)
 
 
@@ -82,12 +84,12 @@ def crossing_out(c, branch_hz: bool = True) -> dict[str, Any]:  # noqa: ANN001
     }
 
 
-def _system(entry: CachedModel, vals: np.ndarray, damping: str):  # noqa: ANN202
+def _system(entry: CachedModel, vals: np.ndarray, damping: str, keep: dict | None = None):  # noqa: ANN202
     """Eq. 14 of one actual case: GM_ba, GB_ba (or GB_b), GK_ba with the basic system's RFA."""
     from app.numerics.statespace import AeroelasticSystem
 
     aero = entry.aero
-    GM, GB, GK = _matrices(entry, vals, damping)
+    GM, GB, GK = _matrices(entry, vals, damping, keep)
     return AeroelasticSystem.from_rfa(GM[0], GB[0], GK[0], aero.rfa, aero.b, k_range=aero.k_range)
 
 
@@ -122,7 +124,7 @@ def _sweep_laws(entry: CachedModel, spec, vals: np.ndarray):  # noqa: ANN001, AN
     return [_law(entry, spec, v) for v in vals]
 
 
-def _solve_flutter(entry: CachedModel, body: FlutterQuery, vals: np.ndarray):  # noqa: ANN202
+def _solve_flutter(entry: CachedModel, body: FlutterQuery, vals: np.ndarray, keep: dict | None = None):  # noqa: ANN202
     from app.numerics.control import closed_loop_flutter
     from app.numerics.stability import flutter_search, pk_flutter
 
@@ -132,9 +134,9 @@ def _solve_flutter(entry: CachedModel, body: FlutterQuery, vals: np.ndarray):  #
         raise InvalidInput("closed-loop flutter comes from the state-space model; use method 'state_space'", field="method")
     try:
         if body.method == "pk":
-            GM, GB, GK = _matrices(entry, vals, body.damping)
+            GM, GB, GK = _matrices(entry, vals, body.damping, keep)
             return pk_flutter(GM[0], GB[0], GK[0], aero.k, aero.Q_b, aero.b, q_rtol=body.q_rtol, **kw)
-        system = _system(entry, vals, body.damping)
+        system = _system(entry, vals, body.damping, keep)
         if body.loop == "closed":
             law = _law(entry, body.law, vals[0])
             return closed_loop_flutter(system, entry.control.actuators, entry.C_s, law, q_rtol=body.q_rtol,
@@ -148,12 +150,14 @@ def flutter(ctx: Context, tenant_id: str, model_id: str, body: FlutterQuery) -> 
     entry = load_reduced(ctx, tenant_id, model_id)
     _need_aero(entry)
     vals = values_matrix(entry, variation=body.variation)
-    res = _solve_flutter(entry, body, vals)
+    keep: dict[str, Any] = {}
+    res = _solve_flutter(entry, body, vals, keep)
     crossings = [crossing_out(c) for c in res.crossings]
     if body.estimates:
         from app.services.flutter_trust import annotate
 
-        annotate(entry, body, vals, res, crossings, body.error_threshold or ctx.settings.flutter_error_threshold)
+        annotate(entry, body, vals, res, crossings, body.error_threshold or ctx.settings.flutter_error_threshold,
+                 solution=keep.get("solution"))
     first_f = next((c for c in crossings if c["type"] == "flutter" and c["direction"] == "destabilizing"), None)
     first_d = next((c for c in crossings if c["type"] == "divergence" and c["direction"] == "destabilizing"), None)
     return {

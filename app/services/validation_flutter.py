@@ -65,11 +65,13 @@ def validate_flutter(ctx, entry, defn, K, M, rd, vals: np.ndarray, block: dict[s
     q = FlutterQuery.model_validate({"flight": block["flight"], "q_rtol": block.get("q_rtol", 1e-6),
                                      "damping": block.get("damping", "GB_ba"), "variation": {}})
     progress("flutter: service answer", 40.0)
-    res = st._solve_flutter(entry, q, vals)
+    keep: dict[str, Any] = {}
+    res = st._solve_flutter(entry, q, vals, keep)
     own = [st.crossing_out(c) for c in res.crossings]
     from app.services.flutter_trust import annotate
 
-    annotate(entry, q, vals, res, own, block.get("error_threshold") or ctx.settings.flutter_error_threshold)
+    annotate(entry, q, vals, res, own, block.get("error_threshold") or ctx.settings.flutter_error_threshold,
+             solution=keep.get("solution"))
 
     progress("flutter: direct modes", 55.0)
     n_f = entry.reduced.n_f

@@ -54,6 +54,7 @@ def test_flutter_estimate_within_factor_three_of_actual_error(wing, direct, fit)
         est = flutter_error(system.GM, system.GB, system.GK, fm.b, f.q, f.omega, dGK_structural=dGK,
                             aero_fit=aero_fit, aero_table=aero_tab, rho=fc.rho)
         ref = direct[r]
+        est = {key: float(v[0]) for key, v in est.items()}
         for actual, estimate in ((f.q / ref.q - 1, est["q"]), (f.omega / ref.omega - 1, est["omega"])):
             if abs(actual) > 5e-4:
                 checked += 1
