@@ -114,3 +114,23 @@ def test_static_divergence_ignores_pairs_turning_complex():
     assert [f[0] for f in found] == pytest.approx(ref, rel=1e-10)
     assert [f[1] for f in found] == [True]
     assert np.count_nonzero(np.isfinite(sla.eigvals(GK, -Q0))) == 3
+
+
+def test_state_space_sweep_divergence_is_the_static_divergence():
+    # The vectorized sweep (Eqs. 16, 17, 21 for many spring values at once) meets the
+    # static condition of each case's own matrices.
+    from app.numerics.fm import solve_variations
+    from app.numerics.stability import flutter_sweep
+
+    wing = make_wing_store()
+    fc = flight_condition()
+    fm = fm_aeroelastic_model(wing, method="roger")
+    ks = wing.k_theta * np.array([0.03, 0.3, 1.0, 21.0])
+    sol = solve_variations(fm.reduced, ks[:, None])
+    r = fm.rfa
+    res = flutter_sweep(sol.GM_ba, sol.GB_ba(), sol.GK_ba, r.A0, r.A1, r.A2, r.D, r.E, r.R, fm.b, k_range=(0.0, 1.5),
+                        V_range=fc.V_range, condition="matched", rho=fc.rho)
+    for i in range(ks.size):
+        ref = _det_roots(sol.GK_ba[i], r.A0, fc.q_range[1])
+        assert len(ref) == 1
+        assert res.q_D[i] == pytest.approx(ref[0], rel=1e-6)
