@@ -8,7 +8,7 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 SCRIPTS = ["bench_build.py", "bench_query.py", "bench_rfa.py", "bench_flutter.py", "bench_stability.py", "bench_closed_loop.py",
-           "bench_dlm.py"]
+           "bench_flutter_trust.py", "bench_dlm.py"]
 
 if __name__ == "__main__":
     failed = []
