@@ -129,6 +129,27 @@ def annotate(entry: CachedModel, body, vals: np.ndarray, res, out: list[dict[str
         }
 
 
+def estimate_warnings(flutter: dict | None, divergence: dict | None) -> list[str]:
+    """Plain-language warnings for the answer's decisive crossings whose estimate is flagged."""
+    out = []
+    for name, c in (("flutter", flutter), ("divergence", divergence)):
+        est = (c or {}).get("error_estimate")
+        if not est or not est["flagged"]:
+            continue
+        if est["q_relative"] is None:
+            out.append(f"{name}: no error estimate could be formed (no full-order residual, or the estimate "
+                       "failed); check the answer with a validation job")
+        else:
+            out.append(f"{name}: estimated error of q {100 * est['q_relative']:.2g} % exceeds the threshold "
+                       f"{100 * est['threshold']:.2g} % (structural {_pct(est['structural'])}, aerodynamic "
+                       f"{_pct(est['aerodynamic'])})")
+    return out
+
+
+def _pct(x: float | None) -> str:
+    return "n/a" if x is None else f"{100 * x:+.2g} %"
+
+
 def _num(x) -> float | None:  # noqa: ANN001
     x = float(x)
     return x if np.isfinite(x) else None

@@ -160,7 +160,7 @@ def flutter(ctx: Context, tenant_id: str, model_id: str, body: FlutterQuery) -> 
                  solution=keep.get("solution"))
     first_f = next((c for c in crossings if c["type"] == "flutter" and c["direction"] == "destabilizing"), None)
     first_d = next((c for c in crossings if c["type"] == "divergence" and c["direction"] == "destabilizing"), None)
-    return {
+    out = {
         "model_id": model_id,
         "build_version": entry.build_version,
         "variation": dict(zip(entry.names, vals[0].tolist())),
@@ -174,6 +174,11 @@ def flutter(ctx: Context, tenant_id: str, model_id: str, body: FlutterQuery) -> 
         "spurious": [crossing_out(c) for c in res.spurious],
         "k_range": list(entry.aero.k_range),
     }
+    if body.estimates:
+        from app.services.flutter_trust import estimate_warnings
+
+        out.setdefault("warnings", []).extend(estimate_warnings(first_f, first_d))
+    return out
 
 
 def root_locus(ctx: Context, tenant_id: str, model_id: str, body: RootLocusQuery) -> dict[str, Any] | bytes:

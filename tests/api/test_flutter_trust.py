@@ -45,6 +45,8 @@ def test_flutter_error_estimate_against_direct_solutions(client, aero_model):  #
     # A tighter threshold flags the same answer; estimates can be switched off.
     tight = _flutter(client, mid, variation={"k_theta": 0.03 * wing.k_theta}, error_threshold=1e-4)
     assert tight["flutter"]["error_estimate"]["flagged"] is True
+    assert any(w.startswith("flutter: estimated error of q") for w in tight["warnings"])
+    assert not any(w.startswith("flutter:") for w in _flutter(client, mid, variation={"k_theta": kt})["warnings"])
     plain = _flutter(client, mid, estimates=False)
     assert "error_estimate" not in plain["flutter"] and "sensitivities" not in plain["flutter"]
 

@@ -6,6 +6,7 @@ import io
 import json
 
 import numpy as np
+import pytest
 import scipy.linalg as sla
 
 from app.examples.bundled import example_aero, example_definition
@@ -88,9 +89,17 @@ def test_modal_basis_model_matches_structure_model(client, ctx):  # noqa: ANN001
     assert sa.status_code == 202, sa.text
     assert run_once(ctx) == "succeeded" and run_once(ctx) == "succeeded"
     flight = {"condition": "matched", "density": 1.225, "V_range": [1.0, 110.0]}
-    fm = client.post(f"/v1/models/{ma.json()['id']}/flutter", json={"flight": flight}).json()["flutter"]
+    fm_out = client.post(f"/v1/models/{ma.json()['id']}/flutter", json={"flight": flight}).json()
+    fm = fm_out["flutter"]
+    assert any(w.startswith("flutter: no error estimate") for w in fm_out["warnings"])
     fsx = client.post(f"/v1/models/{sa.json()['id']}/flutter", json={"flight": flight}).json()["flutter"]
     assert abs(fm["dynamic_pressure"] / fsx["dynamic_pressure"] - 1) < 1e-4
+    # Without K and M there is no structural residual: the estimate says so and the crossing is flagged;
+    # the RFA mismatch part needs only the table and is the same as on the structure route.
+    assert fm["error_estimate"]["structural"] is None and fm["error_estimate"]["q_relative"] is None
+    assert fm["error_estimate"]["flagged"] is True
+    assert fsx["error_estimate"]["structural"] is not None
+    assert fm["error_estimate"]["aerodynamic"] == pytest.approx(fsx["error_estimate"]["aerodynamic"], rel=0.05, abs=1e-5)
     # A physical table cannot be used with a modal-basis model, nor a modal one with a structure.
     is_problem(client.post("/v1/models", json={**defn, "name": "x", "aero": {"dataset_id": phys["id"]}}), 422, "aero.dataset_id")
     is_problem(client.post("/v1/models", json={**sdef, "name": "y", "aero": {"dataset_id": aero.json()["id"]}}), 422, "aero.dataset_id")
