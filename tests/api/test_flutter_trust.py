@@ -19,7 +19,7 @@ FLIGHT = {"condition": "matched", "density": 1.225, "V_range": [1.0, 110.0]}
 
 
 def _flutter(client, mid, **body):  # noqa: ANN001, ANN003, ANN202
-    r = client.post(f"/v1/models/{mid}/flutter", json={"flight": FLIGHT, **body})
+    r = client.post(f"/v1/models/{mid}/flutter", json={"flight": FLIGHT} | body)
     assert r.status_code == 200, r.text
     return r.json()
 
@@ -51,14 +51,18 @@ def test_flutter_error_estimate_against_direct_solutions(client, aero_model):  #
     assert "error_estimate" not in plain["flutter"] and "sensitivities" not in plain["flutter"]
 
 
-@pytest.mark.parametrize("method", ["state_space", "pk"])
-def test_flutter_sensitivities_match_central_differences(client, aero_model, method):  # noqa: ANN001, F811
+NONMATCHED = {"condition": "nonmatched", "velocity": 80.0, "q_range": [100.0, 7000.0]}
+
+
+@pytest.mark.parametrize("method, flight", [("state_space", FLIGHT), ("pk", FLIGHT), ("state_space", NONMATCHED)])
+def test_flutter_sensitivities_match_central_differences(client, aero_model, method, flight):  # noqa: ANN001, F811
     wing, _defn, mid = aero_model
     kt = 0.1 * wing.k_theta
     h = 1e-3 * kt
-    base = _flutter(client, mid, variation={"k_theta": kt}, method=method, q_rtol=1e-10)
-    plus = _flutter(client, mid, variation={"k_theta": kt + h}, method=method, q_rtol=1e-10, estimates=False)
-    minus = _flutter(client, mid, variation={"k_theta": kt - h}, method=method, q_rtol=1e-10, estimates=False)
+    kw = {"method": method, "q_rtol": 1e-10, "flight": flight}
+    base = _flutter(client, mid, variation={"k_theta": kt}, **kw)
+    plus = _flutter(client, mid, variation={"k_theta": kt + h}, estimates=False, **kw)
+    minus = _flutter(client, mid, variation={"k_theta": kt - h}, estimates=False, **kw)
     for kind in ("flutter", "divergence"):
         c, cp, cm = base[kind], plus[kind], minus[kind]
         assert c is not None and cp is not None and cm is not None, kind
