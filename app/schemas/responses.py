@@ -187,13 +187,35 @@ class FrequencyResult(_Out):
     flagged: list[list[bool]] = Field(..., description="error above threshold, unknown, or the case is unstable.")
     error_threshold: float
     unstable: list[list[bool]] | None = Field(None, description="Modes of a case whose stiffness is not positive.")
+    domega_dp: list[list[list[Num]]] | None = Field(
+        None, description="With sensitivities: dω/dp (rad/s per unit), (n_cases, n_modes, n_parameters).")
     mode_shapes: ModeShapes | None = None
+    warnings: list[str] | None = Field(
+        None, description="Why this answer may be less accurate than asked (flagged estimates, an uncertified fit).")
 
 
 class CrossingBranch(_Out):
     kind: str = Field(..., description="'structural' (a mode's branch) or 'lag' (an aerodynamic lag root).")
     mode: int | None = Field(..., description="1-based mode number of the branch at q = 0.")
     frequency_hz_at_q0: Num
+
+
+class CrossingEstimate(_Out):
+    """Estimated relative error of a crossing: FM structural residual plus the RFA mismatch at k_F."""
+
+    q_relative: Num = Field(..., description="Estimated |Δq| / q (null: no estimate could be formed).")
+    omega_relative: Num = Field(..., description="Estimated |Δω| / ω.")
+    structural: Num = Field(..., description="Signed share from the FM modes' structural residual.")
+    aerodynamic: Num = Field(..., description="Signed share from the rational fit's mismatch with the table at k.")
+    threshold: float
+    flagged: bool = Field(..., description="q_relative above threshold or unknown.")
+
+
+class CrossingSensitivities(_Out):
+    """First-order sensitivities of the crossing to each variation parameter (left/right eigenvectors)."""
+
+    dq_dp: dict[str, Num] = Field(..., description="dq / dp in q's units per unit of each parameter.")
+    domega_dp: dict[str, Num] = Field(..., description="dω / dp in rad/s per unit of each parameter.")
 
 
 class Crossing(_Out):
@@ -215,6 +237,9 @@ class Crossing(_Out):
     valid: bool = Field(..., description="Inside the tabulated k range and the fit's trusted region.")
     method: str
     q_rtol: float
+    error_estimate: CrossingEstimate | None = Field(
+        None, description="Estimated error of q and ω (open loop; null when it does not apply).")
+    sensitivities: CrossingSensitivities | None = Field(None, description="dq/dp and dω/dp per parameter.")
 
 
 class FlutterResult(_Out):
@@ -230,6 +255,8 @@ class FlutterResult(_Out):
     crossings: list[Crossing]
     spurious: list[Crossing] = Field(..., description="Crossings rejected as artefacts of the fit or the tracking.")
     k_range: list[float] = Field(..., min_length=2, max_length=2, description="Tabulated [k_min, k_max].")
+    warnings: list[str] | None = Field(
+        None, description="Why this answer may be less accurate than asked (flagged estimates, an uncertified fit).")
 
 
 class LocusBranch(_Out):
@@ -248,6 +275,8 @@ class RootLocusResult(_Out):
     velocity: list[float]
     branches: list[LocusBranch]
     unresolved_steps: int
+    warnings: list[str] | None = Field(
+        None, description="Why this answer may be less accurate than asked (flagged estimates, an uncertified fit).")
 
 
 class StateSpaceResult(_Out):
@@ -265,6 +294,8 @@ class StateSpaceResult(_Out):
     B: list[list[float]] | None = None
     C: list[list[float]] | None = None
     D: list[list[float]] | None = None
+    warnings: list[str] | None = Field(
+        None, description="Why this answer may be less accurate than asked (flagged estimates, an uncertified fit).")
 
 
 class Margins(_Out):
@@ -286,6 +317,8 @@ class FrequencyResponseResult(_Out):
     real: list[list[list[float]]]
     imag: list[list[list[float]]]
     margins: Margins | None = Field(..., description="Single-input or single-output loops only.")
+    warnings: list[str] | None = Field(
+        None, description="Why this answer may be less accurate than asked (flagged estimates, an uncertified fit).")
 
 
 class TimeResponseResult(_Out):
@@ -295,6 +328,8 @@ class TimeResponseResult(_Out):
     outputs: list[str]
     y: list[list[float]] = Field(..., description="Sensor outputs, (n_t, n_outputs).")
     deflections: list[list[float]] = Field(..., description="Surface deflections, (n_t, n_surfaces).")
+    warnings: list[str] | None = Field(
+        None, description="Why this answer may be less accurate than asked (flagged estimates, an uncertified fit).")
 
 
 class SweepResult(_Out):

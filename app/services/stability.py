@@ -57,10 +57,13 @@ def _flight_kwargs(f: Flight) -> dict[str, Any]:
     return kw
 
 
-def _matrices(entry: CachedModel, vals: np.ndarray, damping: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _matrices(entry: CachedModel, vals: np.ndarray, damping: str,
+              keep: dict | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     from app.numerics.aeroelastic import structural_matrices
 
     sol = entry.solve(vals)
+    if keep is not None:
+        keep["solution"] = sol  # reused by the crossing estimates
     return structural_matrices(sol, np.asarray(entry.reduced.GB_b), damping)
 
 
@@ -91,12 +94,12 @@ def crossing_out(c: Crossing, branch_hz: bool = True) -> dict[str, Any]:
     }
 
 
-def _system(entry: CachedModel, vals: np.ndarray, damping: str) -> AeroelasticSystem:
+def _system(entry: CachedModel, vals: np.ndarray, damping: str, keep: dict | None = None) -> AeroelasticSystem:
     """Eq. 14 of one actual case: GM_ba, GB_ba (or GB_b), GK_ba with the basic system's RFA."""
     from app.numerics.statespace import AeroelasticSystem
 
     aero = entry.aero
-    GM, GB, GK = _matrices(entry, vals, damping)
+    GM, GB, GK = _matrices(entry, vals, damping, keep)
     return AeroelasticSystem.from_rfa(GM[0], GB[0], GK[0], aero.rfa, aero.b, k_range=aero.k_range)
 
 
@@ -131,7 +134,8 @@ def _sweep_laws(entry: CachedModel, spec: LawSpec | None, vals: np.ndarray) -> C
     return [_law(entry, spec, v) for v in vals]
 
 
-def _solve_flutter(entry: CachedModel, body: FlutterQuery, vals: np.ndarray) -> FlutterResult:
+def _solve_flutter(entry: CachedModel, body: FlutterQuery, vals: np.ndarray,
+                   keep: dict | None = None) -> FlutterResult:
     from app.numerics.control import closed_loop_flutter
     from app.numerics.stability import flutter_search, pk_flutter
 
@@ -141,9 +145,9 @@ def _solve_flutter(entry: CachedModel, body: FlutterQuery, vals: np.ndarray) -> 
         raise InvalidInput("closed-loop flutter comes from the state-space model; use method 'state_space'", field="method")
     try:
         if body.method == "pk":
-            GM, GB, GK = _matrices(entry, vals, body.damping)
+            GM, GB, GK = _matrices(entry, vals, body.damping, keep)
             return pk_flutter(GM[0], GB[0], GK[0], aero.k, aero.Q_b, aero.b, q_rtol=body.q_rtol, **kw)
-        system = _system(entry, vals, body.damping)
+        system = _system(entry, vals, body.damping, keep)
         if body.loop == "closed":
             law = _law(entry, body.law, vals[0])
             return closed_loop_flutter(system, entry.control.actuators, entry.C_s, law, q_rtol=body.q_rtol,
@@ -157,15 +161,21 @@ def flutter(ctx: Context, tenant_id: str, model_id: str, body: FlutterQuery) -> 
     entry = load_reduced(ctx, tenant_id, model_id)
     _need_aero(entry)
     vals = values_matrix(entry, variation=body.variation)
-    res = _solve_flutter(entry, body, vals)
+    keep: dict[str, Any] = {}
+    res = _solve_flutter(entry, body, vals, keep)
     crossings = [crossing_out(c) for c in res.crossings]
     if body.loop == "open":
         from app.services.stability_plots import name_divergence
 
         name_divergence(entry, vals, body.damping, crossings)
+    if body.estimates:
+        from app.services.flutter_trust import annotate
+
+        annotate(entry, body, vals, res, crossings, body.error_threshold or ctx.settings.flutter_error_threshold,
+                 solution=keep.get("solution"))
     first_f = next((c for c in crossings if c["type"] == "flutter" and c["direction"] == "destabilizing"), None)
     first_d = next((c for c in crossings if c["type"] == "divergence" and c["direction"] == "destabilizing"), None)
-    return {
+    out = {
         "model_id": model_id,
         "build_version": entry.build_version,
         "variation": dict(zip(entry.names, vals[0].tolist())),
@@ -179,6 +189,11 @@ def flutter(ctx: Context, tenant_id: str, model_id: str, body: FlutterQuery) -> 
         "spurious": [crossing_out(c) for c in res.spurious],
         "k_range": list(entry.aero.k_range),
     }
+    if body.estimates:
+        from app.services.flutter_trust import estimate_warnings
+
+        out.setdefault("warnings", []).extend(estimate_warnings(first_f, first_d))
+    return out
 
 
 def root_locus(ctx: Context, tenant_id: str, model_id: str, body: RootLocusQuery) -> dict[str, Any] | bytes:
