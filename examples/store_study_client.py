@@ -39,7 +39,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from app.client import FictusClient, FictusError, Model, matched  # noqa: E402
+from app.client import Crossing, FictusClient, FictusError, Model, matched  # noqa: E402
 from app.cli.output import table  # noqa: E402
 
 PARAM = "k_theta"
@@ -101,7 +101,7 @@ def coupling_table(fx: FictusClient, model: Model, nominal: float, flight: dict)
     return heads, rows
 
 
-def _pk_flutter(fx: FictusClient, model: Model, case: dict, flight: dict, label: str):  # noqa: ANN202
+def _pk_flutter(fx: FictusClient, model: Model, case: dict, flight: dict, label: str) -> Crossing | None:
     """p-k flutter; a bracketing failure on the default velocity grid is retried on a finer one."""
     try:
         return fx.flutter(model.id, case, flight, method="pk").flutter

@@ -310,7 +310,9 @@ def _section_files() -> tuple[bytes, bytes, dict]:
     return basis.getvalue(), gaf.getvalue(), control
 
 
-def test_client_round_trips_the_modal_basis_control_and_response_endpoints(fx):  # noqa: ANN001
+@pytest.fixture(scope="module")
+def section_model(fx):  # noqa: ANN001, ANN201
+    """The typical section with its control system, uploaded and built through the client."""
     basis, gaf, control = _section_files()
     mb = fx.upload_modal_basis(basis, name="typical section")
     assert fx.get_modal_basis(mb.id)["n_modes"] == 2 and fx.get_modal_basis(mb.id)["has_labels"]
@@ -320,7 +322,11 @@ def test_client_round_trips_the_modal_basis_control_and_response_endpoints(fx): 
                          "aero": {"dataset_id": ae.id, "rfa": {"lag_roots": [-0.05, -0.15, -0.4, -1.0, -2.0]}}})
     m = fx.wait_for_model(m.id, timeout=90, poll=0.2)
     assert m.ready and m.job is not None and m.job.done and m.job.raw["id"] == m.job.id
+    return m
 
+
+def test_client_round_trips_the_modal_basis_control_and_response_endpoints(fx, section_model):  # noqa: ANN001
+    m = section_model
     # Closed-loop flutter: the crossing is an eigenvalue of the closed-loop matrix exported at (q_F, V_F).
     flight = {"condition": "matched", "density": 1.0, "V_range": [0.5, 4.0]}
     c = fx.flutter(m.id, None, flight, loop="closed").flutter
@@ -574,3 +580,25 @@ def test_cli_tables_carry_units_and_format_json_prints_json_only(server):  # noq
     assert json.loads(out.stdout)["model_id"] == model  # the JSON alone, no table
     table = _cli(server, "root-locus", model, *flight)
     assert "at q (Pa)" in table.stdout and not table.stdout.lstrip().startswith("{")
+
+
+def test_cli_frequency_and_time_responses(server, fx, section_model, tmp_path):  # noqa: ANN001
+    mid = section_model.id
+    law = '{"gain": [[-1.0]]}'
+    out = _cli(server, "freq-response", mid, "--q", "2", "--v", "2", "--omega-range", "0.05", "20", "--law", law)
+    assert out.returncode == 0, out.stderr
+    gm = fx.frequency_response(mid, None, 2.0, 2.0, omega_range=(0.05, 20.0), law={"gain": [[-1.0]]}).margins
+    line = next(x for x in out.stdout.splitlines() if x.startswith("gain margin"))
+    assert line.endswith(" dB") and float(line.split()[2]) == pytest.approx(gm["gain_margin_db"], rel=1e-4)
+    js = _cli(server, "freq-response", mid, "--q", "2", "--v", "2", "--law", law, "--format", "json")
+    assert json.loads(js.stdout)["outputs"] == ["alpha_dot"]
+    out = _cli(server, "time-response", mid, "--q", "1", "--v", str(2.0**0.5), "--loop", "open", "--step", "0", "0.01",
+               "--t-end", "20", "--n-steps", "2000")
+    assert out.returncode == 0, out.stderr
+    row = next(x.split() for x in out.stdout.splitlines() if x.startswith("delta1"))
+    assert float(row[1]) == pytest.approx(0.01, rel=1e-3)  # unit-DC-gain actuator settles on the command
+    png = tmp_path / "t.png"
+    assert _cli(server, "time-response", mid, "--q", "1", "--v", "1.4", "-o", str(png)).returncode == 0
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    closed = _cli(server, "--json", "flutter", mid, "--loop", "closed", "--density", "1", "--v-range", "0.5", "4")
+    assert json.loads(closed.stdout)["loop"] == "closed"

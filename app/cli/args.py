@@ -156,6 +156,8 @@ def flight_opts() -> argparse.ArgumentParser:
     g.add_argument("--method", choices=("state_space", "pk"), default="state_space",
                    help="Eq. 14 root locus (default) or p-k on the tabulated GAFs.")
     g.add_argument("--damping", choices=("GB_ba", "GB_b"), default="GB_ba", help="Eq. 21 (default) or Eq. 15 damping.")
+    g.add_argument("--loop", choices=("open", "closed"), default="open",
+                   help="closed: the model's control system in the loop (state-space method).")
     return p
 
 

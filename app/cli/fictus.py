@@ -15,6 +15,8 @@ rfa, example), and this module only assembles the parser and runs it::
     fictus root-locus md_... --set k_theta=16.45 --density 1.225 --v-range 1 110 --format svg -o locus.svg
     fictus sweep md_... --param k_theta=14:9870:40:log --flutter --density 1.225 --v-range 1 110 [--job] [-o s.csv]
     fictus state-space md_... --q 1000 --v 40 -o A.npz
+    fictus freq-response md_... --q 2 --v 2 --law '{"gain": [[-1]]}' [-o bode.svg]
+    fictus time-response md_... --q 1 --v 1.4 --loop open --step 0 0.01 [-o t.png]
     fictus jobs show job_...
 
 Output is a human-readable table with units by default; ``--json`` (or

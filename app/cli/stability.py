@@ -7,7 +7,8 @@ import json
 import sys
 from typing import Any
 
-from app.cli.args import EXIT_OK, Commands, UsageError, assignments, flight_conditions, output_format, parse_grid
+from app.cli.args import (EXIT_OK, Commands, UsageError, assignments, flight_conditions, json_arg, output_format,
+                          parse_grid)
 from app.cli.output import (DEFAULT_TABLE_MODES, Progress, Units, case_text, emit, key_values, num, table, units_for,
                             write_output)
 
@@ -85,7 +86,7 @@ def render_sweep(s: Any, n_modes: int | None = None, units: Units = Units()) -> 
 
 def cmd_flutter(fx: Any, args: argparse.Namespace) -> int:
     r = fx.flutter(args.id, assignments(args.set, "--set"), flight_conditions(args), method=args.method, damping=args.damping,
-                   q_rtol=args.q_rtol)
+                   q_rtol=args.q_rtol, loop=args.loop)
     emit(args, r.raw, render_flutter(r, units_for(fx, args)))
     return EXIT_OK
 
@@ -93,7 +94,8 @@ def cmd_flutter(fx: Any, args: argparse.Namespace) -> int:
 def cmd_root_locus(fx: Any, args: argparse.Namespace) -> int:
     fmt = output_format(args.format, args.output, ("json", "svg", "png"), "json")
     out = fx.root_locus(args.id, assignments(args.set, "--set"), flight_conditions(args), format=fmt, plot=args.plot,
-                        symbol_every=args.symbol_every, include_lags=args.include_lags, damping=args.damping)
+                        symbol_every=args.symbol_every, include_lags=args.include_lags, damping=args.damping,
+                        loop=args.loop)
     if fmt == "json":
         if args.output:
             write_output(args, json.dumps(out.raw).encode(), "json")
@@ -123,7 +125,7 @@ def _sweep_flutter(args: argparse.Namespace) -> dict[str, Any] | None:
     flight = flight_conditions(args, required=args.flutter)
     if flight is None:
         return None
-    return {"flight": flight, "method": args.method, "damping": args.damping}
+    return {"flight": flight, "method": args.method, "damping": args.damping, "loop": args.loop}
 
 
 def emit_sweep(fx: Any, args: argparse.Namespace, fmt: str, result: Any) -> None:
@@ -160,6 +162,59 @@ def cmd_sweep(fx: Any, args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def render_frequency_response(fr: Any) -> str:
+    m = fr.margins
+    pairs = [("case", case_text(fr.variation)), ("inputs", ", ".join(fr.inputs)), ("outputs", ", ".join(fr.outputs)),
+             ("omega", f"{num(fr.omega_rad_s.min())}..{num(fr.omega_rad_s.max())} rad/s, {fr.omega_rad_s.size} points"),
+             ("gain margin", f"{num(m.get('gain_margin_db'))} dB"), ("phase margin", f"{num(m.get('phase_margin_deg'))} deg"),
+             ("phase crossover", f"{num(m.get('phase_crossover_rad_s'))} rad/s"),
+             ("gain crossover", f"{num(m.get('gain_crossover_rad_s'))} rad/s")]
+    return key_values(pairs)
+
+
+def render_time_response(tr: Any) -> str:
+    names = [*tr.outputs, *(f"delta{i + 1}" for i in range(tr.deflections.shape[1]))]
+    cols = [*tr.y.T, *tr.deflections.T]
+    rows = [[n, c[-1], abs(c).max(), tr.t[int(abs(c).argmax())]] for n, c in zip(names, cols)]
+    head = f"case: {case_text(tr.variation)}   {tr.loop} loop, t = 0..{num(tr.t[-1])} s, {tr.t.size} samples"
+    return head + "\n" + table(["signal", "final", "peak |value|", "at t (s)"], rows)
+
+
+def _plot_or_table(args: argparse.Namespace, fmt: str, out: Any, render: Any) -> int:
+    if fmt != "json":
+        write_output(args, out, fmt)
+    elif args.output:
+        write_output(args, json.dumps(out.raw).encode(), "json")
+    else:
+        emit(args, out.raw, render(out))
+    return EXIT_OK
+
+
+def cmd_frequency_response(fx: Any, args: argparse.Namespace) -> int:
+    fmt = output_format(args.format, args.output, ("json", "svg", "png"), "json")
+    out = fx.frequency_response(args.id, assignments(args.set, "--set"), args.q, args.v,
+                                omega_range=args.omega_range, n_points=args.n_points, damping=args.damping,
+                                law=json_arg(args.law, "--law"), format=fmt)
+    return _plot_or_table(args, fmt, out, render_frequency_response)
+
+
+def cmd_time_response(fx: Any, args: argparse.Namespace) -> int:
+    fmt = output_format(args.format, args.output, ("json", "svg", "png"), "json")
+    if args.gust is not None and args.step is not None:
+        raise UsageError("--gust: give either --step or --gust, not both")
+    if args.gust is not None:
+        inp = {"type": "gust", "amplitude": args.gust[0], "duration": args.gust[1]}
+    else:
+        surface, amplitude = args.step if args.step is not None else (0, 1.0)
+        if not float(surface).is_integer() or surface < 0:
+            raise UsageError(f"--step: the surface index must be a whole number >= 0, got {surface:g}")
+        inp = {"type": "step", "surface": int(surface), "amplitude": amplitude}
+    out = fx.time_response(args.id, assignments(args.set, "--set"), args.q, args.v, input=inp, t_end=args.t_end,
+                           n_steps=args.n_steps, loop=args.loop, law=json_arg(args.law, "--law"), damping=args.damping,
+                           format=fmt)
+    return _plot_or_table(args, fmt, out, render_time_response)
+
+
 def register(c: Commands) -> None:
     q = c.command("flutter", cmd_flutter, "Flutter and divergence crossings of an actual case.", [c.variation, c.flight])
     q.add_argument("id")
@@ -181,6 +236,33 @@ def register(c: Commands) -> None:
     q.add_argument("--damping", choices=("GB_ba", "GB_b"), default="GB_ba")
     q.add_argument("--format", choices=("json", "npz"), help="Default: npz for an -o file ending .npz, else a table.")
     q.add_argument("-o", "--output")
+
+    def at_flight_point(q: argparse.ArgumentParser) -> None:
+        q.add_argument("id")
+        q.add_argument("--q", type=float, required=True, help="Dynamic pressure.")
+        q.add_argument("--v", type=float, required=True, help="Velocity.")
+        q.add_argument("--damping", choices=("GB_ba", "GB_b"), default="GB_ba")
+        q.add_argument("--law", help='Control law as JSON (or @file), e.g. \'{"gain": [[-1.0]]}\' (default the model\'s).')
+        q.add_argument("--format", choices=("json", "svg", "png"), help="Default: from -o's suffix, else a table.")
+        q.add_argument("-o", "--output")
+
+    q = c.command("freq-response", cmd_frequency_response,
+                  "Open-loop responses, commands to sensors, and the loop margins at (q, V).", [c.variation])
+    at_flight_point(q)
+    q.add_argument("--omega-range", type=float, nargs=2, default=(0.1, 1000.0), metavar=("W_MIN", "W_MAX"),
+                   help="Frequencies in rad/s (default 0.1 1000).")
+    q.add_argument("--n-points", type=int, default=400)
+
+    q = c.command("time-response", cmd_time_response,
+                  "Sensors and surface deflections after a command step or a 1 - cos gust at (q, V).", [c.variation])
+    at_flight_point(q)
+    q.add_argument("--loop", choices=("open", "closed"), default="closed")
+    q.add_argument("--step", type=float, nargs=2, metavar=("SURFACE", "AMPLITUDE"),
+                   help="Command step on a surface (0-based), default surface 0, amplitude 1.")
+    q.add_argument("--gust", type=float, nargs=2, metavar=("AMPLITUDE", "DURATION"),
+                   help="1 - cos gust of this velocity amplitude and duration (s).")
+    q.add_argument("--t-end", type=float, default=2.0, help="Seconds simulated (default 2).")
+    q.add_argument("--n-steps", type=int, default=1000)
 
     q = c.command("sweep", cmd_sweep, "Frequencies (and flutter) over a 1-D or 2-D parameter grid.", [c.flight])
     q.add_argument("id")
