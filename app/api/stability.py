@@ -107,9 +107,9 @@ def sweep_job(
     ctx: Context = Depends(get_ctx),
 ) -> JobOut:
     entry = load_reduced(ctx, principal.tenant_id, model_id)
-    svc.sweep_grid(entry, body)
     if body.flutter is not None:
         svc._need_aero(entry)
+    svc.check_sweep(ctx, entry, body, model_id, synchronous=False)
     return enqueue_once(ctx, principal.tenant_id, "sweep", model_id, body.model_dump(mode="json"), idempotency_key,
                         f"POST /v1/models/{model_id}/sweep-jobs")
 

@@ -65,6 +65,34 @@ class CachedModel:
 
 _loading = threading.Lock()
 
+MAX_ABS_VALUE = 1e100
+"""Largest accepted magnitude of a variation value.
+
+Values enter Eqs. 16-17 as (value - basic) times the reduced increments; far
+beyond any physical value in consistent units they overflow to infinity and
+every answer would be meaningless, so they are refused at the request.
+"""
+
+
+def check_values(vals: np.ndarray, names: list[str], field: str) -> None:
+    """Refuse NaN, infinite and absurdly large variation values, naming the parameter."""
+    bad = ~np.isfinite(vals) | (np.abs(np.nan_to_num(vals, nan=np.inf)) > MAX_ABS_VALUE)
+    if bad.any():
+        r, c = (int(x) for x in np.argwhere(bad)[0])
+        name = names[c] if c < len(names) else f"#{c}"
+        raise InvalidInput(
+            f"{name} = {float(vals[r, c])!r}: variation values must be finite numbers of magnitude at most "
+            f"{MAX_ABS_VALUE:g}", field=field)
+
+
+def solve_checked(entry: "CachedModel", vals: np.ndarray, field: str, **kw: Any):  # noqa: ANN201
+    """:meth:`CachedModel.solve`, with a case the numerics refuse (e.g. a mass variation that makes
+    the actual mass matrix indefinite) reported as invalid input on ``field``."""
+    try:
+        return entry.solve(vals, **kw)
+    except ValueError as exc:
+        raise InvalidInput(str(exc), field=field) from None
+
 
 def load_reduced(ctx: Context, tenant_id: str, model_id: str, *, expect_version: int | None = None) -> CachedModel:
     """Return the cached reduced model, loading it once from the store on a miss."""
@@ -185,8 +213,7 @@ def values_matrix(
         for k, v in variation.items():
             vals[0, index[k]] = v
         field = "variation"
-    if not np.isfinite(vals).all():
-        raise InvalidInput("variation values must be finite numbers", field=field)
+    check_values(vals, names, field)
     return vals
 
 

@@ -8,6 +8,8 @@ Every query reuses the basic system's single rational approximation
 from __future__ import annotations
 
 import io
+import math
+import re
 from typing import Any
 
 import numpy as np
@@ -23,7 +25,7 @@ from app.schemas.stability import (
     TimeResponseQuery,
 )
 from app.services.context import Context
-from app.services.queries import CachedModel, load_reduced, values_matrix
+from app.services.queries import CachedModel, check_values, load_reduced, solve_checked, values_matrix
 
 MAX_SYNC_FLUTTER_POINTS = 400
 
@@ -48,10 +50,10 @@ def _flight_kwargs(f: Flight) -> dict[str, Any]:
     return kw
 
 
-def _matrices(entry: CachedModel, vals: np.ndarray, damping: str):  # noqa: ANN202
+def _matrices(entry: CachedModel, vals: np.ndarray, damping: str, field: str = "variation"):  # noqa: ANN202
     from app.numerics.aeroelastic import structural_matrices
 
-    sol = entry.solve(vals)
+    sol = solve_checked(entry, vals, field)
     return structural_matrices(sol, np.asarray(entry.reduced.GB_b), damping)
 
 
@@ -248,15 +250,85 @@ def state_space(ctx: Context, tenant_id: str, model_id: str, body: StateSpaceQue
     }
 
 
-def sweep_grid(entry: CachedModel, body: SweepQuery) -> tuple[list[str], np.ndarray, tuple[int, ...]]:
+def sweep_size(body: SweepQuery) -> int:
+    """Points of the sweep's grid: the product of the parameter lists' lengths (exact, no overflow)."""
+    return math.prod(len(v) for v in body.parameters.values())
+
+
+def sweep_limit(ctx: Context, body: SweepQuery, *, synchronous: bool) -> tuple[int, str]:
+    """Most grid points this sweep may have, and the name of the limit."""
+    s = ctx.settings
+    if synchronous:
+        if body.flutter is not None:
+            return MAX_SYNC_FLUTTER_POINTS, "synchronous flutter sweep points"
+        return s.max_batch, "FICTUS_MAX_BATCH"
+    if body.flutter is not None:
+        return s.max_sweep_flutter_points, "FICTUS_MAX_SWEEP_FLUTTER_POINTS"
+    return s.max_sweep_points, "FICTUS_MAX_SWEEP_POINTS"
+
+
+def check_sweep(ctx: Context, entry: CachedModel, body: SweepQuery, model_id: str, *, synchronous: bool) -> None:
+    """Everything about a sweep that can be refused before its grid exists.
+
+    The size is the product of the list lengths, checked before any array is
+    allocated. Values must be finite and bounded. The actual mass matrix is
+    affine in the variation values, and the set of values where it is
+    positive definite is convex, so checking the grid's corners (at most four
+    cases) proves every point of the box valid, or names a point that is not.
+    """
     names = list(body.parameters)
     index = {n: i for i, n in enumerate(entry.names)}
-    unknown = [n for n in list(names) + list(body.fixed) if n not in index]
+    unknown = [n for n in names if n not in index]
     if unknown:
         raise InvalidInput(f"unknown variation name(s) {unknown}; this model has {entry.names}", field="parameters")
+    unknown = [n for n in body.fixed if n not in index]
+    if unknown:
+        raise InvalidInput(f"unknown variation name(s) {unknown}; this model has {entry.names}", field="fixed")
+    both = sorted(set(names) & set(body.fixed))
+    if both:
+        raise InvalidInput(f"{both} both swept and fixed; give each parameter once", field="fixed")
+    n_pts = sweep_size(body)
+    limit, limit_name = sweep_limit(ctx, body, synchronous=synchronous)
+    if n_pts > limit:
+        extra: dict[str, Any] = {"limit": limit, "limit_name": limit_name, "points": n_pts}
+        hint = ""
+        if synchronous:
+            extra["job_endpoint"] = f"/v1/models/{model_id}/sweep-jobs"
+            hint = f"; submit it as a job with POST /v1/models/{model_id}/sweep-jobs"
+        raise PayloadTooLarge(f"{n_pts} sweep points exceed the {'synchronous ' if synchronous else ''}limit of "
+                              f"{limit} ({limit_name}){hint}", field="parameters", extra=extra)
+    fixed = np.array([list(body.fixed.values())], dtype=float)
+    check_values(fixed, list(body.fixed), "fixed")
+    for n in names:
+        check_values(np.asarray(body.parameters[n], dtype=float)[:, None], [n], f"parameters.{n}")
+    base = entry.basic.copy()
+    for n, v in body.fixed.items():
+        base[index[n]] = v
+    corners = [base]
+    for n in names:
+        g = body.parameters[n]
+        lo, hi = min(g), max(g)
+        nxt = []
+        for c in corners:
+            for v in ((lo, hi) if hi != lo else (lo,)):
+                c2 = c.copy()
+                c2[index[n]] = v
+                nxt.append(c2)
+        corners = nxt
+    for c in corners:
+        try:
+            entry.solve(c[None, :])
+        except ValueError as exc:
+            at = ", ".join(f"{n} = {float(c[index[n]])!r}" for n in names + list(body.fixed))
+            reason = re.sub(r" for case\(s\) \[[^\]]*\]", "", str(exc).removeprefix("values: "))
+            raise InvalidInput(f"at the grid point {at}: {reason}", field="fixed" if body.fixed else "parameters") from None
+
+
+def sweep_grid(entry: CachedModel, body: SweepQuery) -> tuple[list[str], np.ndarray, tuple[int, ...]]:
+    """The grid's (N, P) values, in the order of the parameters (row-major, the first slowest)."""
+    names = list(body.parameters)
+    index = {n: i for i, n in enumerate(entry.names)}
     grids = [np.asarray(body.parameters[n], dtype=float) for n in names]
-    if any(not np.isfinite(g).all() for g in grids):
-        raise InvalidInput("grid values must be finite", field="parameters")
     mesh = np.meshgrid(*grids, indexing="ij")
     shape = mesh[0].shape
     vals = np.tile(entry.basic, (mesh[0].size, 1))
@@ -271,26 +343,18 @@ def sweep(ctx: Context, tenant_id: str, model_id: str, body: SweepQuery, *, sync
           progress=None) -> dict[str, Any]:  # noqa: ANN001
     """Frequencies and flutter over a one- or two-parameter grid, vectorized over points."""
     entry = load_reduced(ctx, tenant_id, model_id)
+    if body.flutter is not None:
+        _need_aero(entry)
+    check_sweep(ctx, entry, body, model_id, synchronous=synchronous)
     names, vals, shape = sweep_grid(entry, body)
-    n_pts = vals.shape[0]
-    if synchronous:
-        limit = MAX_SYNC_FLUTTER_POINTS if body.flutter is not None else ctx.settings.max_batch
-        if n_pts > limit:
-            raise PayloadTooLarge(
-                f"{n_pts} sweep points exceed the synchronous limit of {limit}; "
-                f"submit it as a job with POST /v1/models/{model_id}/sweep-jobs",
-                field="parameters",
-                extra={"limit": limit, "job_endpoint": f"/v1/models/{model_id}/sweep-jobs"},
-            )
     out: dict[str, Any] = {"model_id": model_id, "parameters": names, "shape": list(shape), "values": vals.tolist(),
                            "all_parameters": entry.names}
     if body.frequencies:
-        sol = entry.solve(vals)
+        sol = solve_checked(entry, vals, "parameters")
         m = sol.omega_a.shape[1] if body.n_modes is None else min(body.n_modes, sol.omega_a.shape[1])
         out["frequency_hz"] = (np.asarray(sol.omega_a)[:, :m] / (2 * np.pi)).tolist()
         out["flagged"] = np.asarray(sol.flagged)[:, :m].tolist()
     if body.flutter is not None:
-        _need_aero(entry)
         out.update(_sweep_flutter(entry, body.flutter, vals, progress, workers=ctx.settings.sweep_threads or None))
     return out
 
@@ -300,7 +364,7 @@ def _sweep_flutter(entry: CachedModel, fq: FlutterQuery, vals: np.ndarray, progr
     from app.numerics import stability as fl
 
     aero = entry.aero
-    GM, GB, GK = _matrices(entry, vals, fq.damping)
+    GM, GB, GK = _matrices(entry, vals, fq.damping, "parameters")
     kw = _flight_kwargs(fq.flight)
     n = vals.shape[0]
     q_F = np.full(n, np.nan)

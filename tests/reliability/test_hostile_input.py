@@ -18,20 +18,11 @@ import pytest
 
 from app.services.tenants import create_key, create_tenant
 from tests.helpers import is_problem
-from tests.reliability._support import live_server, queue_wing_build
+from tests.reliability._support import live_server, peak_rss_mb as _peak_rss_mb, queue_wing_build
 from worker.loop import run_once
 
 LAST = b""
 LIMIT = 1 << 20          # the live server's FICTUS_MAX_UPLOAD_BYTES
-
-
-def _peak_rss_mb(pid: int) -> float:
-    """Peak resident set size (VmHWM) of a process, MB."""
-    with open(f"/proc/{pid}/status") as fh:
-        for line in fh:
-            if line.startswith("VmHWM:"):
-                return int(line.split()[1]) / 1024
-    raise AssertionError("no VmHWM")
 
 
 def _raw(base: str, payload: bytes, *, half_close: bool = False, timeout: float = 10.0) -> list[int]:
