@@ -31,6 +31,9 @@ class Settings(BaseSettings):
         4 * 1024**3, ge=1, description="Most bytes decoded (decompressed) from one uploaded file."
     )
     max_batch: int = Field(100_000, description="Most variations in one synchronous request.")
+    max_response_values: int = Field(
+        8_000_000, ge=1, description="Most numbers in one frequency answer (cases x modes x (4 + mode-shape DOFs))."
+    )
     max_sweep_points: int = Field(250_000, ge=1, description="Most grid points of one sweep job (frequencies only).")
     max_sweep_flutter_points: int = Field(
         10_000, ge=1, description="Most grid points of one sweep job with flutter (each point is a flutter search)."

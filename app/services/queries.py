@@ -222,7 +222,59 @@ def resolve_query_dofs(entry: CachedModel, refs: list[DofRef] | None) -> list[in
         return None
     from app.services.models import resolve_dof
 
-    return [resolve_dof(r, entry.n_dof, entry.labels, f"mode_shape_dofs[{i}]") for i, r in enumerate(refs)]
+    dofs = [resolve_dof(r, entry.n_dof, entry.labels, f"mode_shape_dofs[{i}]") for i, r in enumerate(refs)]
+    first: dict[int, int] = {}
+    for i, d in enumerate(dofs):
+        if d in first:
+            raise InvalidInput(f"mode_shape_dofs[{i}] is DOF {d} again (as mode_shape_dofs[{first[d]}]); "
+                               "give each DOF once", field=f"mode_shape_dofs[{i}]")
+        first[d] = i
+    return dofs
+
+
+SOLVE_BYTES_PER_CASE_MODE2 = 160
+"""Working memory of :func:`~app.numerics.fm.solve_variations` per case and per n_f² entry, bytes
+(measured with tracemalloc on the example wing: 152 at 2000 cases, 73 at 20000)."""
+SOLVE_CHUNK_BYTES = 64 * 1024**2
+"""Working memory one chunk of cases may take; a large batch is solved chunk by chunk."""
+
+
+def check_response_size(ctx: Context, n_cases: int, n_modes: int, n_params: int, n_dofs: int) -> None:
+    """Refuse, before solving, a frequency answer of more numbers than ``FICTUS_MAX_RESPONSE_VALUES``.
+
+    Per case: the values, four arrays per mode (Hz, rad/s, error estimate,
+    flag) and the mode shapes at the requested DOFs.
+    """
+    limit = ctx.settings.max_response_values
+    count = n_cases * (n_params + 4 * n_modes + n_dofs * n_modes)
+    if count > limit:
+        field = "mode_shape_dofs" if n_dofs and n_cases * (n_params + 4 * n_modes) <= limit else "variations"
+        raise PayloadTooLarge(
+            f"the answer would hold {count} numbers ({n_cases} cases x {n_modes} modes"
+            + (f" x {n_dofs} mode-shape DOFs" if n_dofs else "")
+            + f"), more than the limit of {limit} (FICTUS_MAX_RESPONSE_VALUES); ask for fewer cases, "
+            "modes (n_modes) or mode_shape_dofs", field=field,
+            extra={"limit": limit, "limit_name": "FICTUS_MAX_RESPONSE_VALUES", "values": count})
+
+
+def solve_frequencies(entry: CachedModel, vals: np.ndarray, field: str, *, dofs: list[int] | None = None,
+                      threshold: float | None = None) -> dict[str, np.ndarray]:
+    """Frequencies, error estimates, flags (and mode shapes) of many cases, solved in chunks.
+
+    Each chunk's working memory (``GM_ba``, ``GK_ba``, ``chi_a``... of shape
+    (cases, n_f, n_f)) stays under :data:`SOLVE_CHUNK_BYTES`; only the
+    per-mode results of every case are kept.
+    """
+    n_f = int(entry.reduced.n_f)
+    chunk = max(1, SOLVE_CHUNK_BYTES // (SOLVE_BYTES_PER_CASE_MODE2 * n_f * n_f))
+    parts: dict[str, list[np.ndarray]] = {"omega_a": [], "error": [], "flagged": [], "unstable": [], "mode_shapes": []}
+    for i in range(0, vals.shape[0], chunk):
+        sol = solve_checked(entry, vals[i:i + chunk], field, dofs=dofs, threshold=threshold)
+        for k, arrs in parts.items():
+            a = getattr(sol, k, None)
+            if a is not None:
+                arrs.append(np.asarray(a))
+    return {k: np.concatenate(v) for k, v in parts.items() if v}
 
 
 def frequencies(
@@ -246,12 +298,12 @@ def frequencies(
     vals = values_matrix(entry, variation=variation, variations=variations, batch=batch, max_batch=ctx.settings.max_batch)
     dofs = resolve_query_dofs(entry, mode_shape_dofs)
     threshold = error_threshold or entry.threshold
-    try:
-        sol = entry.solve(vals, dofs=dofs, threshold=threshold)
-    except ValueError as exc:
-        raise InvalidInput(str(exc), field="variation") from None
-    omega = np.asarray(sol.omega_a)
-    m = omega.shape[1] if n_modes is None else min(n_modes, omega.shape[1])
+    n_f = int(entry.reduced.n_f)
+    m = n_f if n_modes is None else min(n_modes, n_f)
+    check_response_size(ctx, vals.shape[0], m, vals.shape[1], len(dofs or ()))
+    field = "batch" if batch is not None else "variations" if variations is not None else "variation"
+    sol = solve_frequencies(entry, vals, field, dofs=dofs, threshold=threshold)
+    omega = sol["omega_a"]
     c = np.ascontiguousarray
     out: dict[str, Any] = {
         "model_id": model_id,
@@ -262,13 +314,12 @@ def frequencies(
         "values": c(vals),
         "frequency_hz": c(omega[:, :m] / (2 * np.pi)),
         "omega_rad_s": c(omega[:, :m]),
-        "error_estimate": c(np.asarray(sol.error)[:, :m]),
-        "flagged": c(np.asarray(sol.flagged)[:, :m]),
+        "error_estimate": c(sol["error"][:, :m]),
+        "flagged": c(sol["flagged"][:, :m]),
         "error_threshold": threshold,
     }
-    unstable = getattr(sol, "unstable", None)
-    if unstable is not None:
-        out["unstable"] = c(np.asarray(unstable))
+    if "unstable" in sol:
+        out["unstable"] = c(sol["unstable"])
     if dofs is not None:
-        out["mode_shapes"] = {"dofs": dofs, "values": c(np.asarray(sol.mode_shapes)[:, :, :m])}
+        out["mode_shapes"] = {"dofs": dofs, "values": c(sol["mode_shapes"][:, :, :m])}
     return out

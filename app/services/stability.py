@@ -25,7 +25,14 @@ from app.schemas.stability import (
     TimeResponseQuery,
 )
 from app.services.context import Context
-from app.services.queries import CachedModel, check_values, load_reduced, solve_checked, values_matrix
+from app.services.queries import (
+    CachedModel,
+    check_values,
+    load_reduced,
+    solve_checked,
+    solve_frequencies,
+    values_matrix,
+)
 
 MAX_SYNC_FLUTTER_POINTS = 400
 
@@ -350,10 +357,10 @@ def sweep(ctx: Context, tenant_id: str, model_id: str, body: SweepQuery, *, sync
     out: dict[str, Any] = {"model_id": model_id, "parameters": names, "shape": list(shape), "values": vals.tolist(),
                            "all_parameters": entry.names}
     if body.frequencies:
-        sol = solve_checked(entry, vals, "parameters")
-        m = sol.omega_a.shape[1] if body.n_modes is None else min(body.n_modes, sol.omega_a.shape[1])
-        out["frequency_hz"] = (np.asarray(sol.omega_a)[:, :m] / (2 * np.pi)).tolist()
-        out["flagged"] = np.asarray(sol.flagged)[:, :m].tolist()
+        sol = solve_frequencies(entry, vals, "parameters")
+        m = sol["omega_a"].shape[1] if body.n_modes is None else min(body.n_modes, sol["omega_a"].shape[1])
+        out["frequency_hz"] = (sol["omega_a"][:, :m] / (2 * np.pi)).tolist()
+        out["flagged"] = sol["flagged"][:, :m].tolist()
     if body.flutter is not None:
         out.update(_sweep_flutter(entry, body.flutter, vals, progress, workers=ctx.settings.sweep_threads or None))
     return out

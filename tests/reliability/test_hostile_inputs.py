@@ -162,3 +162,52 @@ def test_bad_fixed_values_answer_422_at_the_request(world, variant):  # noqa: AN
     # A valid sweep still answers.
     r = post_raw(world, "/sweeps", '{"parameters": {"k_theta": [10.0, 100.0]}, "fixed": {"I_store": 0.001}}')
     assert r.status_code == 200 and len(r.json()["frequency_hz"]) == 2, r.text[:300]
+
+
+# --- mode shapes: no repeated DOFs; cases x DOFs x modes bounded before the solve -----------------
+
+def test_repeated_mode_shape_dofs_answer_422(world):  # noqa: ANN001
+    wing = example_wing()
+    label = [int(x) for x in wing.dof_labels[5]]
+    with rss_bound(world):
+        # The issue's 28 kB request: 2000 cases x 1000 times the same DOF.
+        r = post_raw(world, "/frequencies", json.dumps({"batch": {"k_theta": [100.0] * 2000},
+                                                         "mode_shape_dofs": [{"dof": 3}] * 1000}))
+        is_problem(r, 422, "mode_shape_dofs[1]")
+        # The same DOF by index and by its (grid, component) label.
+        r = post_raw(world, "/frequencies", json.dumps({"mode_shape_dofs": [{"dof": 5}, {"dof": 6},
+                                                         {"grid": label[0], "component": label[1]}]}))
+        is_problem(r, 422, "mode_shape_dofs[2]")
+        assert "mode_shape_dofs[0]" in r.json()["detail"]
+
+
+def test_cases_times_dofs_times_modes_is_bounded_before_the_solve(world):  # noqa: ANN001
+    n_dof = example_wing().n_dof
+    every_dof = [{"dof": i} for i in range(n_dof)]
+    with rss_bound(world):
+        # 20000 cases x 73 DOFs x 14 modes: 2.9e7 numbers, about 600 MB of JSON.
+        r = post_raw(world, "/frequencies", json.dumps({"batch": {"k_theta": [100.0 + i for i in range(20_000)]},
+                                                         "mode_shape_dofs": every_dof}))
+        is_problem(r, 413, "mode_shape_dofs")
+        body = r.json()
+        assert body["limit_name"] == "FICTUS_MAX_RESPONSE_VALUES" and "FICTUS_MAX_RESPONSE_VALUES" in body["detail"]
+        assert body["values"] == 20_000 * (2 + 4 * 14 + n_dof * 14)
+    # Fewer modes fit under the same limit, and answer with the shapes asked for.
+    r = post_raw(world, "/frequencies", json.dumps({"batch": {"k_theta": [100.0, 200.0]}, "n_modes": 3,
+                                                     "mode_shape_dofs": every_dof}))
+    assert r.status_code == 200, r.text[:300]
+    assert np.asarray(r.json()["mode_shapes"]["values"]).shape == (2, n_dof, 3)
+
+
+def test_large_batches_are_solved_in_chunks_with_the_same_answer(world, monkeypatch):  # noqa: ANN001
+    from app.services import queries
+
+    entry = queries.load_reduced(world.ctx, world.tenant, world.model)
+    vals = np.tile(entry.basic, (7, 1))
+    vals[:, 0] = np.geomspace(10.0, 1e5, 7)
+    whole = entry.solve(vals, dofs=[3, 40])
+    monkeypatch.setattr(queries, "SOLVE_CHUNK_BYTES", 1)       # one case per chunk
+    parts = queries.solve_frequencies(entry, vals, "batch", dofs=[3, 40])
+    np.testing.assert_allclose(parts["omega_a"], whole.omega_a, rtol=1e-12)
+    np.testing.assert_allclose(parts["mode_shapes"], whole.mode_shapes, rtol=1e-10, atol=1e-14)
+    assert np.array_equal(parts["flagged"], whole.flagged)
