@@ -30,6 +30,10 @@ class Settings(BaseSettings):
     max_decoded_bytes: int = Field(
         4 * 1024**3, ge=1, description="Most bytes decoded (decompressed) from one uploaded file."
     )
+    max_build_bytes: int = Field(
+        4 * 1024**3, ge=1, description="Most memory one build may need (estimated from DOFs x modes and matrix "
+        "entries before it is queued, app.services.costs); larger definitions answer 413."
+    )
     max_batch: int = Field(100_000, description="Most variations in one synchronous request.")
     max_response_values: int = Field(
         8_000_000, ge=1, description="Most numbers in one frequency answer (cases x modes x (4 + mode-shape DOFs))."

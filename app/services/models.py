@@ -194,8 +194,9 @@ def check_aero(ctx: Context, tenant_id: str, defn: ModelCreate, n_dof: int, *, m
         raise InvalidInput(str(exc), field="aero.rfa") from None
 
 
-def _source(ctx: Context, tenant_id: str, defn: ModelCreate) -> tuple[int, np.ndarray | None, bool]:
-    """(number of DOFs the definition refers to, their labels, built from a modal basis?)"""
+def _source(ctx: Context, tenant_id: str, defn: ModelCreate) -> tuple[int, np.ndarray | None, bool, int]:
+    """(number of DOFs the definition refers to, their labels, built from a modal basis?, stored entries
+    of K and M)"""
     if defn.modal_basis_id is not None:
         from app.services.modal import get_modal_basis
 
@@ -203,10 +204,10 @@ def _source(ctx: Context, tenant_id: str, defn: ModelCreate) -> tuple[int, np.nd
         if defn.n_modes > mb.n_modes:
             raise InvalidInput(f"n_modes must be <= the basis's {mb.n_modes} modes", field="n_modes")
         labels = ctx.blobs.get_arrays(mb.sha256).get("labels") if mb.has_labels else None
-        return mb.n_dof, labels, True
+        return mb.n_dof, labels, True, 0
     st = get_structure(ctx, tenant_id, defn.structure_id)
     labels = ctx.blobs.get_arrays(st.labels_sha256)["labels"] if st.labels_sha256 else None
-    return st.n_dof, labels, False
+    return st.n_dof, labels, False, int(st.nnz_mass + st.nnz_stiffness)
 
 
 def create_model(
@@ -222,7 +223,10 @@ def create_model(
 
     from app.services import idempotency
 
-    n, labels, modal = _source(ctx, tenant_id, defn)
+    from app.services.costs import check_build_memory
+
+    n, labels, modal, nnz = _source(ctx, tenant_id, defn)
+    check_build_memory(ctx, n, defn.n_modes, nnz)
     resolve_definition(ctx, tenant_id, defn, n, labels, load_patterns=True, modal=modal)
     check_aero(ctx, tenant_id, defn, n, modal=modal)
     if defn.control is not None:

@@ -161,7 +161,9 @@ def load_reduced(ctx: Context, tenant_id: str, model_id: str, *, expect_version:
             entry.C_s = sensor_matrix_for(reduced, rc)
             entry.M_cb = np.asarray(arrays["ctrl_M_cb"])
             entry.dMc = np.asarray(arrays["ctrl_dMc"])
-        ctx.models.put((model_id, version), entry)
+        # The entry holds (views of) every loaded array: their bytes are what it costs the cache.
+        nbytes = sum(a.nbytes for a in arrays.values()) + (labels.nbytes if labels is not None else 0)
+        ctx.models.put((model_id, version), entry, nbytes)
         ctx.models.put(("version", model_id), version)
         return entry
 

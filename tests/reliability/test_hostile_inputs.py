@@ -33,6 +33,9 @@ from worker.loop import run_once
 RSS_BOUND_MB = 64
 """Most the server's peak RSS may grow over one test's hostile requests."""
 
+BUILD_LIMIT = 1 << 20
+"""The live server's FICTUS_MAX_BUILD_BYTES: the example wing's 14-mode build (about 0.3 MB) fits."""
+
 FLIGHT = {"condition": "nonmatched", "velocity": 30.0, "q_range": [0.0, 2000.0]}
 
 
@@ -44,6 +47,7 @@ class World:
     model: str
     ctx: Context
     tenant: str
+    defn: dict
 
 
 @contextmanager
@@ -72,9 +76,9 @@ def world(tmp_path_factory) -> Iterator[World]:  # noqa: ANN001
                                "nominal": 0.0})
     model, _job, _ = create_model(ctx, tid, ModelCreate.model_validate(defn))
     assert run_once(ctx) == "succeeded"
-    with live_server(settings, FICTUS_RATE_LIMIT_PER_SECOND=0) as (base, proc):
+    with live_server(settings, FICTUS_RATE_LIMIT_PER_SECOND=0, FICTUS_MAX_BUILD_BYTES=BUILD_LIMIT) as (base, proc):
         http = httpx.Client(base_url=base, headers={"X-API-Key": key}, timeout=120)
-        w = World(base, proc.pid, http, model.id, ctx, tid)
+        w = World(base, proc.pid, http, model.id, ctx, tid, defn)
         m = f"/v1/models/{model.id}"
         # Warm-up: the model into the cache, the plotting and solver code into memory.
         for path, body in [("/frequencies", {"variation": {"k_theta": 100.0}}),
@@ -211,3 +215,49 @@ def test_large_batches_are_solved_in_chunks_with_the_same_answer(world, monkeypa
     np.testing.assert_allclose(parts["omega_a"], whole.omega_a, rtol=1e-12)
     np.testing.assert_allclose(parts["mode_shapes"], whole.mode_shapes, rtol=1e-10, atol=1e-14)
     assert np.array_equal(parts["flagged"], whole.flagged)
+
+
+# --- builds: memory estimated from DOFs x modes before anything is queued -------------------------
+
+def test_a_build_larger_than_the_deployment_holds_is_refused_at_creation(world):  # noqa: ANN001
+    from app.services.costs import BUILD_BYTES_PER_DOF_MODE, BUILD_BYTES_PER_NNZ
+
+    jobs0 = _jobs_total(world)
+    n_dof = example_wing().n_dof
+    with rss_bound(world):
+        defn = {**world.defn, "n_modes": 70, "name": "too many modes for this deployment"}
+        r = world.http.post("/v1/models", json=defn)
+        is_problem(r, 413, "n_modes")
+        body = r.json()
+        assert body["limit_name"] == "FICTUS_MAX_BUILD_BYTES" and "FICTUS_MAX_BUILD_BYTES" in body["detail"], body
+        nnz = body["estimate_bytes"] - BUILD_BYTES_PER_DOF_MODE * n_dof * 70
+        assert nnz > 0 and nnz % BUILD_BYTES_PER_NNZ == 0
+        assert body["estimate_bytes"] > BUILD_LIMIT
+        fits = body["max_modes"]
+        assert BUILD_BYTES_PER_DOF_MODE * n_dof * fits + nnz <= BUILD_LIMIT
+        assert BUILD_BYTES_PER_DOF_MODE * n_dof * (fits + 1) + nnz > BUILD_LIMIT
+    assert _jobs_total(world) == jobs0, "a refused build must not be queued"
+    # The most modes the answer says fit are accepted.
+    r = world.http.post("/v1/models", json={**world.defn, "n_modes": fits, "name": "fits"})
+    assert r.status_code == 202, r.text[:300]
+
+
+def test_the_model_cache_is_charged_the_bytes_an_entry_holds(world):  # noqa: ANN001
+    from app.services import queries
+    from app.services.cache import LRUCache
+
+    ctx = world.ctx
+    ctx.models.clear()
+    entry = queries.load_reduced(ctx, world.tenant, world.model)
+    with ctx.db.session() as s:
+        from app.db.models import Model
+
+        sha = s.get(Model, world.model).result_sha256
+    held = sum(a.nbytes for a in ctx.blobs.get_arrays(sha).values())
+    labels = entry.labels.nbytes if entry.labels is not None else 0
+    assert ctx.models.nbytes == held + labels > 0
+    # A cache too small for the entry does not keep it (the next query loads it again).
+    small = LRUCache(32, maxbytes=held // 2)
+    ctx_small = type(ctx)(settings=ctx.settings, db=ctx.db, blobs=ctx.blobs, models=small)
+    queries.load_reduced(ctx_small, world.tenant, world.model)
+    assert small.nbytes == 0 and small.get((world.model, entry.build_version)) is None
