@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import re
 from typing import Any
+
+_OWN_MESSAGE = re.compile(r"^[A-Za-z_][\w.\[\]]*: \S")
+"""The numerics' own messages start with the argument they are about ("V: must be positive...")."""
 
 
 class FictusError(Exception):
@@ -38,6 +42,27 @@ class InvalidInput(FictusError):
     status = 422
     title = "Invalid input"
     type_suffix = "invalid-input"
+
+
+def input_message(exc: BaseException, about: str) -> str:
+    """The message of a numerics failure, about the input.
+
+    Failures the numerics raise themselves name their argument and are kept.
+    Anything else (numpy's "zero-size array to reduction operation...", LAPACK's
+    "SVD did not converge", an overflow) came from values the computation
+    could not represent; the client is told which input that was, not which
+    library routine noticed.
+    """
+    msg = str(exc)
+    if isinstance(exc, ValueError) and _OWN_MESSAGE.match(msg):
+        return msg
+    return (f"{about}: the computation failed on these values ({exc.__class__.__name__}): they are out of the range "
+            "double precision can represent or leave nothing to compute; check their magnitudes and units")
+
+
+def invalid_numerics(exc: BaseException, field: str, about: str | None = None) -> "InvalidInput":
+    """An :class:`InvalidInput` for a numerics failure on the input named ``field``."""
+    return InvalidInput(input_message(exc, about or field), field=field)
 
 
 class BadRequest(FictusError):

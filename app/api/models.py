@@ -151,7 +151,8 @@ def create_validation(
         raise Conflict("a model built from a modal basis has no finite-element model to validate against",
                        field="model_id")
     entry = queries.load_reduced(ctx, principal.tenant_id, model_id)
-    queries.values_matrix(entry, variation=body.variation)
+    # The FM solve of the case refuses what the full-order check would (an indefinite actual mass).
+    queries.solve_checked(entry, queries.values_matrix(entry, variation=body.variation), "variation")
     return enqueue_once(ctx, principal.tenant_id, "validate", model_id, body.model_dump(mode="json"),
                         idempotency_key, f"POST /v1/models/{model_id}/validations")
 

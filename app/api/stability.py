@@ -174,7 +174,11 @@ def rfa_plot(
     entry = load_reduced(ctx, principal.tenant_id, model_id)
     svc._need_aero(entry)
     a = entry.aero
+    from app.plots.rfa import MAX_TERMS
+
     pairs = [tuple(int(x) for x in t.split(",")) for t in terms.split(";")]
+    if len(pairs) > MAX_TERMS:
+        raise InvalidInput(f"{len(pairs)} terms; a plot shows at most {MAX_TERMS}", field="terms")
     n_r, n_c = a.Q_b.shape[1:]
     bad = [p for p in pairs if not (p[0] < n_r and p[1] < n_c)]
     if bad:

@@ -11,7 +11,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 class DofRef(BaseModel):
     """A degree of freedom: a 0-based index, or a (grid, component 1-6) label."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     dof: int | None = Field(None, ge=0, description="0-based DOF index.")
     grid: int | None = Field(None, description="Grid id from the structure's DOF labels.")
     component: int | None = Field(None, ge=1, le=6, description="Component 1-6 (T1..T3, R1..R3).")
@@ -28,7 +28,7 @@ class DofRef(BaseModel):
 class FictitiousMass(BaseModel):
     """A fictitious mass (or inertia) site, or a small dense block over several DOFs."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     sites: list[DofRef] = Field(..., min_length=1, max_length=36, description="DOFs the mass acts on.")
     value: float | None = Field(None, description="Mass/inertia added at a single site (> 0).")
     matrix: list[list[float]] | None = Field(
@@ -47,7 +47,7 @@ class FictitiousMass(BaseModel):
 class Variation(BaseModel):
     """A named variation parameter: ΔK or ΔM scales with (value − nominal)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     name: str = Field(..., min_length=1, max_length=64, pattern=r"^[A-Za-z_][A-Za-z0-9_.-]*$")
     kind: Literal["spring", "mass", "pattern"]
     sites: list[DofRef] = Field(
@@ -71,13 +71,17 @@ class Variation(BaseModel):
             raise ValueError("stiffness_matrix_id: a pattern needs stiffness_matrix_id and/or mass_matrix_id")
         if self.weights is not None and len(self.weights) != len(self.sites):
             raise ValueError("weights: must have one entry per site")
+        if self.weights is not None and any(w < 0 for w in self.weights):
+            raise ValueError("weights: a mass variation's per-site weights must be >= 0")
+        if len({(r.dof, r.grid, r.component) for r in self.sites}) != len(self.sites):
+            raise ValueError("sites: a variation's sites must be distinct DOFs")
         return self
 
 
 class RfaSettings(BaseModel):
     """Rational approximation of the basic-system GAFs (Eq. 13)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     method: Literal["minimum_state", "roger"] = Field("minimum_state", description="Minimum-State (Eq. 13) or Roger's baseline.")
     lag_roots: list[float] | None = Field(None, max_length=40, description="Diagonal of R in s̄ = s b/V (each < 0).")
     n_lags: int = Field(8, ge=1, le=40, description="Number of lag roots when lag_roots is not given.")
@@ -110,7 +114,7 @@ class RfaSettings(BaseModel):
 class AeroSpec(BaseModel):
     """Which GAF table the model uses and how it is approximated."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     dataset_id: str
     rfa: RfaSettings = Field(default_factory=RfaSettings)
 
@@ -118,7 +122,7 @@ class AeroSpec(BaseModel):
 class DeflectionMode(BaseModel):
     """A control-surface deflection mode φ_c: displacement per unit deflection at given DOFs."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     sites: list[DofRef] = Field(..., min_length=1, max_length=10_000)
     values: list[float] = Field(..., min_length=1, max_length=10_000)
 
@@ -132,7 +136,7 @@ class DeflectionMode(BaseModel):
 class ActuatorSpec(BaseModel):
     """δ/δ_c = num(s)/den(s) (descending powers), or the third-order a0/(s³ + a2 s² + a1 s + a0)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     num: list[float] | None = Field(None, max_length=20)
     den: list[float] | None = Field(None, max_length=20)
     third_order: list[float] | None = Field(None, min_length=3, max_length=3, description="[a0, a1, a2]")
@@ -147,7 +151,7 @@ class ActuatorSpec(BaseModel):
 class SensorSpec(BaseModel):
     """y = Σ w_j φ_b[dof_j] ξ^(kind) (Eq. 10 rows), e.g. a roll rate from two DOFs."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     name: str | None = Field(None, max_length=64)
     sites: list[DofRef] = Field(..., min_length=1, max_length=64)
     weights: list[float] | None = None
@@ -163,7 +167,7 @@ class SensorSpec(BaseModel):
 class GainSchedule(BaseModel):
     """Static gains scheduled by a variation parameter, interpolated linearly (held at the ends)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     parameter: str = Field(..., description="Variation name the gains are scheduled on.")
     values: list[float] = Field(..., min_length=2, max_length=200, description="Ascending parameter values.")
     gains: list[list[list[float]]] = Field(..., min_length=2, max_length=200, description="K_g at each value.")
@@ -180,7 +184,7 @@ class GainSchedule(BaseModel):
 class LawSpec(BaseModel):
     """δ_c = K(s) y: a static gain matrix (the paper's zero-order law), a gain schedule, or a compensator."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     gain: list[list[float]] | None = Field(None, description="K_g, n_surfaces × n_sensors.")
     schedule: GainSchedule | None = Field(None, description="K_g scheduled by a variation value.")
     A_c: list[list[float]] | None = None
@@ -200,7 +204,7 @@ class LawSpec(BaseModel):
 class ControlSpec(BaseModel):
     """The control system: one entry per control column of the aero table (Eq. 13)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     surfaces: list[DeflectionMode | None] = Field(
         ..., min_length=1, max_length=32,
         description="φ_c per surface for the control mass coupling M_cf = φ_fᵀ M φ_c (Eqs. 7, 11); null: none.",
@@ -221,6 +225,7 @@ class ModelCreate(BaseModel):
 
     model_config = ConfigDict(
         extra="forbid",
+        allow_inf_nan=False,
         json_schema_extra={
             "examples": [
                 {
@@ -271,10 +276,10 @@ class ModelCreate(BaseModel):
         if isinstance(self.damping, list):
             if len(self.damping) != self.n_modes:
                 raise ValueError("damping: a list needs one ratio per mode (n_modes entries)")
-            if any(z < 0 for z in self.damping):
-                raise ValueError("damping: ratios must be >= 0")
-        elif self.damping < 0:
-            raise ValueError("damping: must be >= 0")
+            if any(not 0 <= z < 1 for z in self.damping):
+                raise ValueError("damping: modal damping ratios must be in [0, 1)")
+        elif not 0 <= self.damping < 1:
+            raise ValueError("damping: the modal damping ratio must be in [0, 1)")
         return self
 
 
@@ -313,6 +318,7 @@ class FrequencyQuery(BaseModel):
 
     model_config = ConfigDict(
         extra="forbid",
+        allow_inf_nan=False,
         json_schema_extra={
             "examples": [
                 {"variation": {"k_theta": 2382.0}, "mode_shape_dofs": [{"dof": 70}]},
@@ -338,6 +344,6 @@ class FrequencyQuery(BaseModel):
 class ValidationCreate(BaseModel):
     """A direct full-order check of the FM model at given variation values."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     variation: dict[str, float] = Field(default_factory=dict)
     n_modes: int | None = Field(None, ge=1, description="How many modes to compare (default n_f − #fictitious).")

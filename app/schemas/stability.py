@@ -2,17 +2,32 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validator
 
 from app.schemas.models import LawSpec
+
+FLIGHT_MAX = 1e50
+"""Largest accepted velocity, density or dynamic pressure; smallest positive velocity or density is
+1/FLIGHT_MAX. Beyond them q b/V, q b²/V² and ½ρV² (Eq. 14) overflow double precision or lose every
+digit, whatever consistent units are used."""
+FLIGHT_MIN = 1e-50
+
+
+def _in_flight_range(x: float) -> float:
+    if not FLIGHT_MIN <= x <= FLIGHT_MAX:
+        raise ValueError(f"must be between {FLIGHT_MIN:g} and {FLIGHT_MAX:g}")
+    return x
+
+
+Velocity = Annotated[float, AfterValidator(_in_flight_range)]
 
 
 class Flight(BaseModel):
     """Flight conditions swept: fixed V with variable q, or fixed density with variable V."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     condition: Literal["nonmatched", "matched"] = Field(
         "nonmatched", description="nonmatched: fixed velocity, variable q (the paper's root loci); matched: fixed density."
     )
@@ -30,10 +45,14 @@ class Flight(BaseModel):
                 lo, hi = r
                 if not (lo == lo and hi == hi) or lo < 0 or hi <= lo:
                     raise ValueError(f"{name}: must be [low, high] with 0 <= low < high")
-        if self.velocity is not None and not self.velocity > 0:
-            raise ValueError("velocity: must be > 0")
-        if self.density is not None and not self.density > 0:
-            raise ValueError("density: must be > 0")
+        for name in ("velocity", "density"):
+            x = getattr(self, name)
+            if x is not None and not FLIGHT_MIN <= x <= FLIGHT_MAX:
+                raise ValueError(f"{name}: must be between {FLIGHT_MIN:g} and {FLIGHT_MAX:g}")
+        for name in ("q_range", "V_range"):
+            r = getattr(self, name)
+            if r is not None and r[1] > FLIGHT_MAX:
+                raise ValueError(f"{name}: the upper end must be at most {FLIGHT_MAX:g}")
         if self.condition == "nonmatched":
             if self.velocity is None:
                 raise ValueError("velocity: nonmatched conditions need a fixed velocity")
@@ -52,6 +71,7 @@ class Flight(BaseModel):
 class FlutterQuery(BaseModel):
     model_config = ConfigDict(
         extra="forbid",
+        allow_inf_nan=False,
         json_schema_extra={
             "examples": [
                 {
@@ -79,10 +99,10 @@ class RootLocusQuery(FlutterQuery):
 
 
 class StateSpaceQuery(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     variation: dict[str, float] = Field(default_factory=dict)
-    dynamic_pressure: float = Field(..., ge=0, description="q")
-    velocity: float = Field(..., gt=0, description="V")
+    dynamic_pressure: float = Field(..., ge=0, le=FLIGHT_MAX, description="q")
+    velocity: Velocity = Field(..., description="V")
     damping: Literal["GB_ba", "GB_b"] = "GB_ba"
     format: Literal["json", "npz"] = "json"
     loop: Literal["none", "open", "closed"] = Field(
@@ -94,10 +114,10 @@ class StateSpaceQuery(BaseModel):
 class FrequencyResponseQuery(BaseModel):
     """Open-loop frequency responses from actuator commands (and gusts) to sensors at one (q, V)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     variation: dict[str, float] = Field(default_factory=dict)
-    dynamic_pressure: float = Field(..., ge=0)
-    velocity: float = Field(..., gt=0)
+    dynamic_pressure: float = Field(..., ge=0, le=FLIGHT_MAX)
+    velocity: Velocity = Field(...)
     omega_range: list[float] = Field([0.1, 1000.0], min_length=2, max_length=2, description="[ω_min, ω_max] rad/s.")
     n_points: int = Field(400, ge=10, le=5000)
     damping: Literal["GB_ba", "GB_b"] = "GB_ba"
@@ -113,7 +133,7 @@ class FrequencyResponseQuery(BaseModel):
 
 
 class ResponseInput(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     type: Literal["step", "gust"] = "step"
     surface: int = Field(0, ge=0, description="step: command channel (surface index).")
     amplitude: float = Field(1.0, description="Command (rad or your deflection unit) or gust velocity.")
@@ -124,10 +144,10 @@ class ResponseInput(BaseModel):
 class TimeResponseQuery(BaseModel):
     """Time response to a command step or a discrete (1 − cos) gust at one (q, V)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     variation: dict[str, float] = Field(default_factory=dict)
-    dynamic_pressure: float = Field(..., ge=0)
-    velocity: float = Field(..., gt=0)
+    dynamic_pressure: float = Field(..., ge=0, le=FLIGHT_MAX)
+    velocity: Velocity = Field(...)
     loop: Literal["open", "closed"] = "closed"
     law: LawSpec | None = None
     input: ResponseInput = Field(default_factory=ResponseInput)
@@ -140,7 +160,7 @@ class TimeResponseQuery(BaseModel):
 class SweepQuery(BaseModel):
     """A grid over one or two variation parameters."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     parameters: dict[str, list[float]] = Field(..., min_length=1, max_length=2, description="name → grid values (1 or 2 names).")
     fixed: dict[str, float] = Field(default_factory=dict, description="Other parameters held at these values.")
     frequencies: bool = Field(True, description="Include natural frequencies per point.")

@@ -108,8 +108,12 @@ def store_aero(
         raise InvalidInput(f"basis must be one of {list(BASES)}", field="basis")
     if not np.isfinite(mach) or mach < 0:
         raise InvalidInput("Mach number must be finite and >= 0", field="mach")
-    if not np.isfinite(semichord) or semichord <= 0:
-        raise InvalidInput("reference semichord b must be > 0", field="semichord")
+    from app.schemas.stability import FLIGHT_MAX, FLIGHT_MIN
+
+    # k = omega b / V and V / b enter every query (Eq. 14): b must keep them representable.
+    if not np.isfinite(semichord) or not FLIGHT_MIN <= semichord <= FLIGHT_MAX:
+        raise InvalidInput(f"reference semichord b must be between {FLIGHT_MIN:g} and {FLIGHT_MAX:g} "
+                           f"(got {semichord:g})", field="semichord")
     k = check_k(k)
     Q = np.asarray(Q)
     if Q.dtype.kind not in "fc":

@@ -15,7 +15,7 @@ from sqlalchemy import select
 
 from app.blobs import arrays_to_sparse
 from app.db.models import Job, Matrix, Model, Structure, new_id
-from app.errors import InvalidInput, NotFound
+from app.errors import InvalidInput, NotFound, invalid_numerics
 from app.schemas.models import DofRef, ModelCreate
 from app.services import jobs as jobq
 from app.services.context import Context
@@ -124,6 +124,8 @@ def resolve_definition(
                 raise InvalidInput("a spring needs two different DOFs", field=f"{f}.sites")
             families.append(spring_family(v.name, n, idx[0], idx[1] if len(idx) == 2 else None, nominal=v.nominal))
         elif v.kind == "mass":
+            if len(set(idx)) != len(idx):
+                raise InvalidInput("sites repeat a DOF (by index or by grid and component)", field=f"{f}.sites")
             families.append(mass_family(v.name, n, idx, nominal=v.nominal, weights=v.weights))
         else:
             dK = _pattern(ctx, tenant_id, v.stiffness_matrix_id, n, f"{f}.stiffness_matrix_id") if load_patterns else None
@@ -190,8 +192,8 @@ def check_aero(ctx: Context, tenant_id: str, defn: ModelCreate, n_dof: int, *, m
     kw.update(zero_A2_columns=[c for c in kw["zero_A2_columns"] if c == 0], max_iter=2, weighting="normalized")
     try:
         fit_basic_aero(k, probe, b=row.semichord, mach=row.mach, omega_b=np.ones(1), zeta=0.01, **kw)
-    except ValueError as exc:
-        raise InvalidInput(str(exc), field="aero.rfa") from None
+    except (ValueError, ArithmeticError) as exc:
+        raise invalid_numerics(exc, "aero.rfa") from None
 
 
 def _source(ctx: Context, tenant_id: str, defn: ModelCreate) -> tuple[int, np.ndarray | None, bool, int]:

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from app.db.models import Model
-from app.errors import Conflict, InvalidInput, NotFound, PayloadTooLarge
+from app.errors import Conflict, InvalidInput, NotFound, PayloadTooLarge, invalid_numerics
 from app.schemas.models import DofRef
 from app.services.context import Context
 
@@ -90,8 +90,8 @@ def solve_checked(entry: "CachedModel", vals: np.ndarray, field: str, **kw: Any)
     the actual mass matrix indefinite) reported as invalid input on ``field``."""
     try:
         return entry.solve(vals, **kw)
-    except ValueError as exc:
-        raise InvalidInput(str(exc), field=field) from None
+    except (ValueError, ArithmeticError) as exc:
+        raise invalid_numerics(exc, field) from None
 
 
 def load_reduced(ctx: Context, tenant_id: str, model_id: str, *, expect_version: int | None = None) -> CachedModel:

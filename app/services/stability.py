@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from app.errors import Conflict, InvalidInput, PayloadTooLarge
+from app.errors import Conflict, InvalidInput, PayloadTooLarge, invalid_numerics
 from app.schemas.stability import (
     Flight,
     FlutterQuery,
@@ -149,8 +149,8 @@ def _solve_flutter(entry: CachedModel, body: FlutterQuery, vals: np.ndarray):  #
             return closed_loop_flutter(system, entry.control.actuators, entry.C_s, law, q_rtol=body.q_rtol,
                                        M_cb=entry.control_mass(vals[0]), **kw)
         return flutter_search(system, q_rtol=body.q_rtol, **kw)
-    except ValueError as exc:
-        raise InvalidInput(str(exc), field="flight") from None
+    except (ValueError, ArithmeticError) as exc:
+        raise invalid_numerics(exc, "flight") from None
 
 
 def flutter(ctx: Context, tenant_id: str, model_id: str, body: FlutterQuery) -> dict[str, Any]:
@@ -190,8 +190,8 @@ def root_locus(ctx: Context, tenant_id: str, model_id: str, body: RootLocusQuery
             locus = _solve_flutter(entry, body, vals).root_locus
         else:
             locus = rl(_system(entry, vals, body.damping), **_flight_kwargs(body.flight))
-    except ValueError as exc:
-        raise InvalidInput(str(exc), field="flight") from None
+    except (ValueError, ArithmeticError) as exc:
+        raise invalid_numerics(exc, "flight") from None
     idx = [i for i, br in enumerate(locus.branches)
            if (br.kind == "structural" and getattr(br, "upper", True)) or (body.include_lags and br.kind != "structural")]
     branches = []
@@ -241,6 +241,7 @@ def state_space(ctx: Context, tenant_id: str, model_id: str, body: StateSpaceQue
     if r.A0.shape[1] > n:
         B = input_matrices(GM[0], r.A0, r.A1, r.A2, r.D, r.E, r.R, body.dynamic_pressure, body.velocity, entry.aero.b)
         out["B"] = np.asarray(B).reshape(np.asarray(B).shape[-2:])
+    _check_finite_system(out, body.dynamic_pressure, body.velocity, entry.aero.b)
     states = [f"xi_{i + 1}" for i in range(n)] + [f"xidot_{i + 1}" for i in range(n)] + [f"xa_{i + 1}" for i in range(r.R.size)]
     if body.format == "npz":
         buf = io.BytesIO()
@@ -391,8 +392,8 @@ def _sweep_flutter(entry: CachedModel, fq: FlutterQuery, vals: np.ndarray, progr
                     GM, GB, GK, r.A0, r.A1, r.A2, r.D, r.E, r.R, aero.b, entry.control.actuators, entry.C_s,
                     _sweep_laws(entry, fq.law, vals), M_cb=entry.control_mass_batch(vals), k_range=aero.k_range,
                     q_rtol=fq.q_rtol, workers=workers, **kw)
-        except ValueError as exc:
-            raise InvalidInput(str(exc), field="flutter.flight") from None
+        except (ValueError, ArithmeticError) as exc:
+            raise invalid_numerics(exc, "flutter.flight") from None
         q_F, w_F, q_D = np.asarray(res.q_F), np.asarray(res.omega_F), np.asarray(res.q_D)
         mode = np.asarray(res.mode)
     else:
@@ -480,9 +481,10 @@ def _state_space_loop(entry: CachedModel, body: StateSpaceQuery, vals: np.ndarra
         else:
             A, B, C, D = ctl.closed_loop_system(system, body.dynamic_pressure, body.velocity, entry.control.actuators,
                                                 entry.C_s, _law(entry, body.law, vals[0]), M_cb=entry.control_mass(vals[0]))
-    except ValueError as exc:
-        raise InvalidInput(str(exc), field="law") from None
+    except (ValueError, ArithmeticError) as exc:
+        raise invalid_numerics(exc, "law") from None
     out = {"A": A, "B": B, "C": C, "D": D}
+    _check_finite_system(out, body.dynamic_pressure, body.velocity, entry.aero.b)
     if body.format == "npz":
         buf = io.BytesIO()
         np.savez(buf, **out)
@@ -491,6 +493,17 @@ def _state_space_loop(entry: CachedModel, body: StateSpaceQuery, vals: np.ndarra
             "dynamic_pressure": body.dynamic_pressure, "velocity": body.velocity,
             "inputs": "[delta_c or r (n_c); w_g, w_g', w_g'' per gust column]", "outputs": "sensors",
             **{k: np.ascontiguousarray(v) for k, v in out.items()}}
+
+
+def _check_finite_system(arrays: dict[str, np.ndarray], q: float, V: float, b: float) -> None:
+    """Refuse a flight condition whose Eq. 14 matrices are not finite (e.g. V so small that V/b underflows
+    and q b²/V² overflows), rather than answer with nulls."""
+    bad = [k for k, a in arrays.items() if not np.isfinite(a).all()]
+    if bad:
+        raise InvalidInput(
+            f"dynamic_pressure = {q:g} and velocity = {V:g} with the table's semichord b = {b:g} give non-finite "
+            f"entries in {', '.join(bad)} (q b/V = {q * b / V:g}, V/b = {V / b:g}); use a physical flight condition "
+            "in the table's units", field="velocity")
 
 
 def frequency_response(ctx: Context, tenant_id: str, model_id: str, body: FrequencyResponseQuery) -> dict[str, Any] | bytes:
@@ -516,8 +529,8 @@ def frequency_response(ctx: Context, tenant_id: str, model_id: str, body: Freque
             m = ctl.loop_margins(omega, L)
             margins = {"gain_margin_db": _f(m.gain_margin_db), "phase_margin_deg": _f(m.phase_margin_deg),
                        "phase_crossover_rad_s": _f(m.phase_crossover), "gain_crossover_rad_s": _f(m.gain_crossover)}
-    except ValueError as exc:
-        raise InvalidInput(str(exc), field="law") from None
+    except (ValueError, ArithmeticError) as exc:
+        raise invalid_numerics(exc, "law") from None
     names_y = [s.name or f"y{i + 1}" for i, s in enumerate(_sensor_specs(entry))]
     n_u = H.shape[2]
     names_u = [f"delta_c{i + 1}" for i in range(len(acts))] + [f"gust{(j // 3) + 1}{chr(39) * (j % 3)}"
@@ -553,8 +566,8 @@ def time_response(ctx: Context, tenant_id: str, model_id: str, body: TimeRespons
         else:
             A, B, C, D = ctl.closed_loop_system(system, body.dynamic_pressure, body.velocity, acts, entry.C_s,
                                                 _law(entry, body.law, vals[0]), M_cb=M_c)
-    except ValueError as exc:
-        raise InvalidInput(str(exc), field="law") from None
+    except (ValueError, ArithmeticError) as exc:
+        raise invalid_numerics(exc, "law") from None
     t = np.linspace(0.0, body.t_end, body.n_steps)
     u = np.zeros((t.size, B.shape[1]))
     inp = body.input

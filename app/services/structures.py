@@ -72,17 +72,34 @@ def check_matrix(A, field: str, *, square: bool = True, symmetric: bool = True, 
 
 
 def parse_labels(raw: bytes, n: int) -> np.ndarray:
-    """DOF labels: JSON [[grid, component], ...] or CSV lines ``grid,component``."""
-    text = raw.decode("utf-8", errors="strict").strip()
+    """DOF labels: JSON [[grid, component], ...] or CSV lines ``grid,component``.
+
+    Refused with the field named: text that is not UTF-8, JSON nested deeper
+    than a list of pairs (checked on the bytes, before the parser recurses),
+    and integers outside int64.
+    """
+    try:
+        text = raw.decode("utf-8", errors="strict").strip()
+    except UnicodeDecodeError as exc:
+        raise InvalidInput(f"labels: not UTF-8 text (byte {exc.start} is 0x{raw[exc.start]:02x})",
+                           field="labels") from None
     try:
         if text.startswith("["):
-            arr = np.asarray(json.loads(text), dtype=np.int64)
+            b = np.frombuffer(text.encode(), dtype=np.uint8)
+            depth = np.cumsum((b == ord("[")).astype(np.int64) - (b == ord("]")))
+            if depth.size and depth.max() > 2:
+                raise InvalidInput("labels: JSON nested deeper than [[grid, component], ...]", field="labels")
+            items = json.loads(text)
         else:
             rows = [line.replace(";", ",").split(",") for line in text.splitlines() if line.strip()]
             if rows and not rows[0][0].strip().lstrip("-").isdigit():
                 rows = rows[1:]
-            arr = np.asarray([[int(a), int(b)] for a, b in rows], dtype=np.int64)
-    except (ValueError, TypeError) as exc:
+            items = [[int(a), int(b)] for a, b in rows]
+        if isinstance(items, list) and any(isinstance(v, int) and not -2**63 <= v < 2**63
+                                           for row in items if isinstance(row, list) for v in row):
+            raise InvalidInput("labels: grid and component numbers must fit in 64-bit integers", field="labels")
+        arr = np.asarray(items, dtype=np.int64)
+    except (ValueError, TypeError, OverflowError) as exc:
         raise InvalidInput(f"cannot parse DOF labels: {exc}", field="labels") from None
     if arr.ndim != 2 or arr.shape[1] != 2:
         raise InvalidInput("labels must be pairs (grid, component)", field="labels")
@@ -90,8 +107,7 @@ def parse_labels(raw: bytes, n: int) -> np.ndarray:
         raise InvalidInput(f"labels: {arr.shape[0]} rows for {n} DOFs", field="labels")
     if arr.size and ((arr[:, 1] < 1) | (arr[:, 1] > 6)).any():
         raise InvalidInput("labels: component must be 1-6", field="labels")
-    keys = arr[:, 0] * 10 + arr[:, 1]
-    if len(np.unique(keys)) != n:
+    if len(np.unique(arr, axis=0)) != n:
         raise InvalidInput("labels: duplicate (grid, component) pairs", field="labels")
     return arr
 

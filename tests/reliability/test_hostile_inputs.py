@@ -261,3 +261,171 @@ def test_the_model_cache_is_charged_the_bytes_an_entry_holds(world):  # noqa: AN
     ctx_small = type(ctx)(settings=ctx.settings, db=ctx.db, blobs=ctx.blobs, models=small)
     queries.load_reduced(ctx_small, world.tenant, world.model)
     assert small.nbytes == 0 and small.get((world.model, entry.build_version)) is None
+
+
+# --- ordinary input that used to answer 5xx, or fail only later in a job ---------------------------
+
+STATE_SPACE_BAD = {
+    "negative store inertia": ('{"variation": {"I_store": -1.0}, "dynamic_pressure": 100, "velocity": 30}', "variation"),
+    "q Infinity": ('{"dynamic_pressure": Infinity, "velocity": 30}', "dynamic_pressure"),
+    "q NaN": ('{"dynamic_pressure": NaN, "velocity": 30}', "dynamic_pressure"),
+    "q 1e300": ('{"dynamic_pressure": 1e300, "velocity": 30}', "dynamic_pressure"),
+    "V Infinity": ('{"dynamic_pressure": 100, "velocity": Infinity}', "velocity"),
+    "V 1e-300": ('{"dynamic_pressure": 100, "velocity": 1e-300}', "velocity"),
+    "V 1e300": ('{"dynamic_pressure": 100, "velocity": 1e300}', "velocity"),
+}
+
+
+def test_state_space_refuses_bad_flight_and_mass(world):  # noqa: ANN001
+    with rss_bound(world):
+        for name, (body, field) in STATE_SPACE_BAD.items():
+            for path in ("/state-space", "/frequency-response", "/time-response"):
+                r = post_raw(world, path, body)
+                if path != "/state-space" and r.status_code == 409:
+                    continue                    # this model has no control system: refused before the flight
+                is_problem(r, 422, field)
+    # A physical condition answers with a finite A.
+    r = post_raw(world, "/state-space", '{"dynamic_pressure": 100, "velocity": 30}')
+    assert r.status_code == 200 and np.isfinite(np.asarray(r.json()["A"], dtype=float)).all()
+
+
+FLIGHT_BAD = {
+    "nonmatched V 1e300": {"condition": "nonmatched", "velocity": 1e300, "q_range": [0, 2000]},
+    "nonmatched V 1e-300": {"condition": "nonmatched", "velocity": 1e-300, "q_range": [0, 2000]},
+    "nonmatched q_max 1e300": {"condition": "nonmatched", "velocity": 30.0, "q_range": [0, 1e300]},
+    "matched rho 1e300": {"condition": "matched", "density": 1e300, "V_range": [1, 100]},
+    "matched V_max 1e300": {"condition": "matched", "density": 1.2, "V_range": [1, 1e300]},
+}
+
+
+@pytest.mark.parametrize("path", ["/flutter", "/root-locus"])
+def test_flutter_and_root_locus_refuse_unrepresentable_flight(world, path):  # noqa: ANN001
+    with rss_bound(world):
+        for name, flight in FLIGHT_BAD.items():
+            r = world.http.post(f"/v1/models/{world.model}{path}", json={"flight": flight})
+            is_problem(r, 422, "flight")
+        r = post_raw(world, path, '{"flight": {"condition": "nonmatched", "velocity": Infinity, "q_range": [0, 2000]}}')
+        is_problem(r, 422, "flight.velocity")
+
+
+def _define(world, **change) -> httpx.Response:  # noqa: ANN001, ANN003
+    return world.http.post("/v1/models", json={**world.defn, **change})
+
+
+def test_mass_variation_sites_and_weights_are_validated_at_the_request(world):  # noqa: ANN001
+    wing = example_wing()
+    d = int(wing.spring_dofs[1])
+    grid, comp = (int(x) for x in wing.dof_labels[d])
+    jobs0 = _jobs_total(world)
+
+    def with_mass(sites, weights=None) -> httpx.Response:  # noqa: ANN001
+        var = {"name": "I_store", "kind": "mass", "sites": sites, "nominal": 0.0, "weights": weights}
+        return _define(world, variations=[world.defn["variations"][0], var], name=json.dumps([sites, weights]))
+
+    with rss_bound(world):
+        is_problem(with_mass([{"dof": d}, {"dof": d}]), 422, "variations[1].sites")
+        # The same DOF by index and by its label: found when the labels are resolved, still before queueing.
+        is_problem(with_mass([{"dof": d}, {"grid": grid, "component": comp}]), 422, "variations[1].sites")
+        is_problem(with_mass([{"dof": d}], [-1.0]), 422, "variations[1].weights")
+        r = world.http.post("/v1/models", content=json.dumps({**world.defn, "name": "nan weight"}).replace(
+            '"nominal": 0.0}', '"nominal": 0.0, "weights": [NaN]}'), headers={"content-type": "application/json"})
+        is_problem(r, 422, "variations[1].weights[0]")
+    assert _jobs_total(world) == jobs0
+
+
+@pytest.mark.parametrize("damping", ["NaN", "Infinity", "5", "1", "-0.1"])
+def test_bad_damping_is_refused_at_the_request_not_in_the_build(world, damping):  # noqa: ANN001
+    jobs0 = _jobs_total(world)
+    for value in (damping, "[" + ", ".join([damping] + ["0.01"] * 13) + "]"):
+        text = json.dumps({**world.defn, "damping": "DAMPING", "name": f"damping {value}"}).replace('"DAMPING"', value)
+        r = world.http.post("/v1/models", content=text, headers={"content-type": "application/json"})
+        is_problem(r, 422, "damping")
+    assert _jobs_total(world) == jobs0, "a refused definition must not queue a build"
+
+
+def test_validation_with_a_negative_mass_is_refused_at_the_request(world):  # noqa: ANN001
+    jobs0 = _jobs_total(world)
+    r = world.http.post(f"/v1/models/{world.model}/validations", json={"variation": {"I_store": -1.0}})
+    is_problem(r, 422, "variation")
+    assert "positive definite" in r.json()["detail"]
+    r = post_raw(world, "/validations", '{"variation": {"I_store": NaN}}')
+    is_problem(r, 422, "variation")
+    assert _jobs_total(world) == jobs0
+
+
+@pytest.mark.parametrize("path", ["/v1/models", "/v1/jobs", "/v1/structures", "/v1/matrices", "/v1/aero"])
+def test_offsets_beyond_64_bits_answer_422(world, path):  # noqa: ANN001
+    for offset in ("9223372036854775808", str(2**53 + 1), "-1"):
+        is_problem(world.http.get(path, params={"offset": offset}), 422, "offset")
+
+
+def test_rfa_plot_with_too_many_terms_answers_422(world):  # noqa: ANN001
+    r = world.http.get(f"/v1/models/{world.model}/rfa/plot", params={"terms": ";".join(["0,0"] * 17)})
+    is_problem(r, 422, "terms")
+    assert "16" in r.json()["detail"]
+
+
+def _upload_structure(world, labels: bytes) -> httpx.Response:  # noqa: ANN001
+    from tests.helpers import npz_bytes
+
+    wing = example_wing()
+    files = {"mass": ("M.npz", npz_bytes(wing.M)), "stiffness": ("K.npz", npz_bytes(wing.K)),
+             "labels": ("labels.json", labels)}
+    return world.http.post("/v1/structures", files=files)
+
+
+def test_labels_files_that_are_not_labels_answer_422(world):  # noqa: ANN001
+    n = example_wing().n_dof
+    bad = {
+        "invalid UTF-8": b"\xff\xfe[[1, 3]]\x80",
+        "integers above int64 (JSON)": json.dumps([[2**70 + i, 1] for i in range(n)]).encode(),
+        "integers above int64 (CSV)": "\n".join(f"{2**70 + i},1" for i in range(n)).encode(),
+        "nested 100000 deep": b"[" * 100_000 + b"]" * 100_000,
+    }
+    with rss_bound(world):
+        for name, raw in bad.items():
+            r = _upload_structure(world, raw)
+            is_problem(r, 422, "labels")
+    # Labels with the largest int64 grid ids are valid.
+    big = json.dumps([[2**63 - 1 - i, 1] for i in range(n)]).encode()
+    assert _upload_structure(world, big).status_code in (200, 201)
+
+
+@pytest.mark.parametrize("semichord", ["1e-320", "0", "-1", "1e300", "nan", "inf"])
+def test_unrepresentable_semichord_is_refused_at_upload(world, semichord):  # noqa: ANN001
+    import io
+
+    ex = example_aero(example_wing())
+    buf = io.BytesIO()
+    np.savez(buf, Q=ex["Q"], k=ex["k"])
+    r = world.http.post("/v1/aero", files={"file": ("gaf.npz", buf.getvalue())},
+                        data={"mach": "0", "semichord": semichord, "convention": "eq14", "basis": "physical"})
+    is_problem(r, 422, "semichord")
+
+
+def test_library_messages_become_messages_about_the_input(client, ctx, tenant, monkeypatch):  # noqa: ANN001
+    """A LAPACK or numpy failure inside the numerics is reported against the input, not by routine name."""
+    from app.errors import input_message
+    from app.numerics import stability as numerics_stability
+
+    assert input_message(ValueError("V: must be positive and finite, got 0"), "flight") == \
+        "V: must be positive and finite, got 0"
+    for exc in (np.linalg.LinAlgError("SVD did not converge"),
+                ValueError("zero-size array to reduction operation maximum which has no identity"),
+                OverflowError(34, "Numerical result out of range")):
+        msg = input_message(exc, "flight")
+        assert msg.startswith("flight: ") and "SVD" not in msg and "zero-size" not in msg and "34" not in msg
+
+    wing = example_wing()
+    st = store_structure(ctx, tenant[0], wing.K, wing.M, labels=np.asarray(wing.dof_labels))
+    aero, _ = store_aero(ctx, tenant[0], **example_aero(wing))
+    model, _job, _ = create_model(ctx, tenant[0], ModelCreate.model_validate(example_definition(st.row.id, wing, aero.id)))
+    assert run_once(ctx) == "succeeded"
+
+    def fails(*a, **k):  # noqa: ANN002, ANN003, ANN202
+        raise np.linalg.LinAlgError("SVD did not converge")
+
+    monkeypatch.setattr(numerics_stability, "flutter_search", fails)
+    r = client.post(f"/v1/models/{model.id}/flutter", json={"flight": FLIGHT})
+    is_problem(r, 422, "flight")
+    assert "SVD" not in r.json()["detail"] and "flight" in r.json()["detail"]
