@@ -26,6 +26,7 @@ from fastapi.responses import HTMLResponse, RedirectResponse, Response
 
 from app.api.deps import get_ctx
 from app.api.gate import PRINCIPAL
+from app.api.stability import heavy
 from app.api.templating import templates
 from app.errors import FictusError, Unauthorized
 from app.services import pages as page_data
@@ -165,7 +166,8 @@ def model_page(model_id: str, request: Request, ctx: Context = Depends(get_ctx))
     except Unauthorized as exc:
         return _unauthorized(request, exc)
     try:
-        data = page_data.model_page(ctx, principal, model_id, request.query_params)
+        # The page's plots are stability computations: they share the API's compute cap.
+        data = heavy(ctx, lambda: page_data.model_page(ctx, principal, model_id, request.query_params))
     except FictusError as exc:
         return _error_page(request, exc.status, exc.title, exc.detail)
     return _page(request, "model.html", signed_in=True, **data)

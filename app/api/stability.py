@@ -23,6 +23,7 @@ from app.schemas.stability import (
 )
 from app.services import jobs as jobq
 from app.services import stability as svc
+from app.services.cache import LRUCache
 from app.services.context import Context
 from app.services.queries import load_reduced
 from app.services.tenants import Principal
@@ -31,7 +32,7 @@ router = APIRouter(prefix="/v1", tags=["stability"])
 MEDIA = {"svg": "image/svg+xml", "png": "image/png", "csv": "text/csv", "npz": "application/x-npz"}
 
 
-def _heavy(ctx: Context, compute):  # noqa: ANN001, ANN202
+def heavy(ctx: Context, compute):  # noqa: ANN001, ANN202
     """Run a stability computation under the process's heavy-query semaphore.
 
     Flutter searches take tens to hundreds of milliseconds of CPU; capping how
@@ -41,19 +42,24 @@ def _heavy(ctx: Context, compute):  # noqa: ANN001, ANN202
         return compute()
 
 
+_renders = LRUCache(64, maxbytes=64 * 1024**2)
+"""Rendered downloads of succeeded sweep jobs per (tenant, job, format): a job's result never changes,
+so a repeated download costs no rendering."""
+
+
 def _json(out: Any) -> Response:
     return Response(orjson.dumps(out, option=orjson.OPT_SERIALIZE_NUMPY), media_type="application/json")
 
 
 @router.post("/models/{model_id}/flutter", summary="Flutter and divergence crossings of an actual case")
 def flutter(model_id: str, body: FlutterQuery, principal: Principal = Depends(get_principal), ctx: Context = Depends(get_ctx)) -> Response:
-    return _json(_heavy(ctx, lambda: svc.flutter(ctx, principal.tenant_id, model_id, body)))
+    return _json(heavy(ctx, lambda: svc.flutter(ctx, principal.tenant_id, model_id, body)))
 
 
 @router.post("/models/{model_id}/root-locus", summary="Tracked root-locus branches vs q (JSON, SVG or PNG)",
              responses={200: {"content": {"application/json": {}, "image/svg+xml": {}, "image/png": {}}}})
 def root_locus(model_id: str, body: RootLocusQuery, principal: Principal = Depends(get_principal), ctx: Context = Depends(get_ctx)) -> Response:
-    out = _heavy(ctx, lambda: svc.root_locus(ctx, principal.tenant_id, model_id, body))
+    out = heavy(ctx, lambda: svc.root_locus(ctx, principal.tenant_id, model_id, body))
     if isinstance(out, bytes):
         return Response(out, media_type=MEDIA[body.format])
     return _json(out)
@@ -62,7 +68,7 @@ def root_locus(model_id: str, body: RootLocusQuery, principal: Principal = Depen
 @router.post("/models/{model_id}/state-space", summary="Eq. 14 system matrix A (and B) at (q, V)",
              responses={200: {"content": {"application/json": {}, "application/x-npz": {}}}})
 def state_space(model_id: str, body: StateSpaceQuery, principal: Principal = Depends(get_principal), ctx: Context = Depends(get_ctx)) -> Response:
-    out = _heavy(ctx, lambda: svc.state_space(ctx, principal.tenant_id, model_id, body))
+    out = heavy(ctx, lambda: svc.state_space(ctx, principal.tenant_id, model_id, body))
     if isinstance(out, bytes):
         return Response(out, media_type=MEDIA["npz"], headers={"Content-Disposition": f'attachment; filename="{model_id}-state-space.npz"'})
     return _json(out)
@@ -72,7 +78,7 @@ def state_space(model_id: str, body: StateSpaceQuery, principal: Principal = Dep
              responses={200: {"content": {"application/json": {}, "image/svg+xml": {}, "image/png": {}}}})
 def frequency_response(model_id: str, body: FrequencyResponseQuery, principal: Principal = Depends(get_principal),
                        ctx: Context = Depends(get_ctx)) -> Response:
-    out = _heavy(ctx, lambda: svc.frequency_response(ctx, principal.tenant_id, model_id, body))
+    out = heavy(ctx, lambda: svc.frequency_response(ctx, principal.tenant_id, model_id, body))
     return Response(out, media_type=MEDIA[body.format]) if isinstance(out, bytes) else _json(out)
 
 
@@ -80,7 +86,7 @@ def frequency_response(model_id: str, body: FrequencyResponseQuery, principal: P
              responses={200: {"content": {"application/json": {}, "image/svg+xml": {}, "image/png": {}}}})
 def time_response(model_id: str, body: TimeResponseQuery, principal: Principal = Depends(get_principal),
                   ctx: Context = Depends(get_ctx)) -> Response:
-    out = _heavy(ctx, lambda: svc.time_response(ctx, principal.tenant_id, model_id, body))
+    out = heavy(ctx, lambda: svc.time_response(ctx, principal.tenant_id, model_id, body))
     return Response(out, media_type=MEDIA[body.format]) if isinstance(out, bytes) else _json(out)
 
 
@@ -95,7 +101,7 @@ def _render_sweep(result: dict[str, Any], fmt: str) -> Response:
 @router.post("/models/{model_id}/sweeps", summary="Frequencies and flutter over a 1-D or 2-D grid of variation values",
              responses={200: {"content": {"application/json": {}, "text/csv": {}, "image/svg+xml": {}, "image/png": {}}}, 413: {"description": "Too many points: submit a sweep job."}})
 def sweep(model_id: str, body: SweepQuery, principal: Principal = Depends(get_principal), ctx: Context = Depends(get_ctx)) -> Response:
-    return _render_sweep(_heavy(ctx, lambda: svc.sweep(ctx, principal.tenant_id, model_id, body)), body.format)
+    return _render_sweep(heavy(ctx, lambda: svc.sweep(ctx, principal.tenant_id, model_id, body)), body.format)
 
 
 @router.post("/models/{model_id}/sweep-jobs", status_code=202, response_model=JobOut, summary="Run a large sweep as a background job")
@@ -132,7 +138,14 @@ def download(
         if job.status != "succeeded":
             raise Conflict(f"job {job_id} is {job.status}", field="job_id")
         result = job.result
-    return _render_sweep(result, format)
+    if format == "json":
+        return _json(result)
+    key = (principal.tenant_id, job_id, format)
+    body = _renders.get(key)
+    if body is None:
+        body = heavy(ctx, lambda: _render_sweep(result, format).body)
+        _renders.put(key, body, len(body))
+    return Response(body, media_type=MEDIA[format])
 
 
 @router.get("/models/{model_id}/rfa", summary="The fitted Eq. 13 matrices (JSON or .npz) and fit diagnostics",
@@ -184,5 +197,6 @@ def rfa_plot(
     if bad:
         raise InvalidInput(f"terms {bad} outside the {n_r} x {n_c} table", field="terms")
     k_fine = np.linspace(a.k[0], a.k[-1], 200)
-    return Response(plots.rfa_fit_plot(a.k, a.Q_b, a.rfa.evaluate(k_fine), terms=pairs, k_fine=k_fine, fmt=format),
+    return Response(heavy(ctx, lambda: plots.rfa_fit_plot(a.k, a.Q_b, a.rfa.evaluate(k_fine), terms=pairs,
+                                                          k_fine=k_fine, fmt=format)),
                     media_type=MEDIA[format])

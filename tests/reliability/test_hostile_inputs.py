@@ -59,6 +59,19 @@ def rss_bound(world: World, mb: float = RSS_BOUND_MB) -> Iterator[None]:
     assert grew < mb, f"server peak RSS grew {grew:.0f} MB"
 
 
+def build_aero_model(ctx: Context, tid: str) -> tuple[str, dict]:
+    """The example wing with aerodynamics and a store-inertia mass variation, built; (model id, definition)."""
+    wing = example_wing()
+    st = store_structure(ctx, tid, wing.K, wing.M, labels=np.asarray(wing.dof_labels))
+    aero, _ = store_aero(ctx, tid, **example_aero(wing))
+    defn = example_definition(st.row.id, wing, aero.id)
+    defn["variations"].append({"name": "I_store", "kind": "mass", "sites": [{"dof": int(wing.spring_dofs[1])}],
+                               "nominal": 0.0})
+    model, _job, _ = create_model(ctx, tid, ModelCreate.model_validate(defn))
+    assert run_once(ctx) == "succeeded"
+    return model.id, defn
+
+
 @pytest.fixture(scope="module")
 def world(tmp_path_factory) -> Iterator[World]:  # noqa: ANN001
     tmp = tmp_path_factory.mktemp("hostile")
@@ -68,18 +81,11 @@ def world(tmp_path_factory) -> Iterator[World]:  # noqa: ANN001
     ctx = Context.create(settings)
     tid = create_tenant(ctx, "acme")
     _kid, key = create_key(ctx, tid)
-    wing = example_wing()
-    st = store_structure(ctx, tid, wing.K, wing.M, labels=np.asarray(wing.dof_labels))
-    aero, _ = store_aero(ctx, tid, **example_aero(wing))
-    defn = example_definition(st.row.id, wing, aero.id)
-    defn["variations"].append({"name": "I_store", "kind": "mass", "sites": [{"dof": int(wing.spring_dofs[1])}],
-                               "nominal": 0.0})
-    model, _job, _ = create_model(ctx, tid, ModelCreate.model_validate(defn))
-    assert run_once(ctx) == "succeeded"
+    model_id, defn = build_aero_model(ctx, tid)
     with live_server(settings, FICTUS_RATE_LIMIT_PER_SECOND=0, FICTUS_MAX_BUILD_BYTES=BUILD_LIMIT) as (base, proc):
         http = httpx.Client(base_url=base, headers={"X-API-Key": key}, timeout=120)
-        w = World(base, proc.pid, http, model.id, ctx, tid, defn)
-        m = f"/v1/models/{model.id}"
+        w = World(base, proc.pid, http, model_id, ctx, tid, defn)
+        m = f"/v1/models/{model_id}"
         # Warm-up: the model into the cache, the plotting and solver code into memory.
         for path, body in [("/frequencies", {"variation": {"k_theta": 100.0}}),
                            ("/sweeps", {"parameters": {"k_theta": [10.0, 100.0]}, "format": "svg"}),
@@ -416,16 +422,86 @@ def test_library_messages_become_messages_about_the_input(client, ctx, tenant, m
         msg = input_message(exc, "flight")
         assert msg.startswith("flight: ") and "SVD" not in msg and "zero-size" not in msg and "34" not in msg
 
-    wing = example_wing()
-    st = store_structure(ctx, tenant[0], wing.K, wing.M, labels=np.asarray(wing.dof_labels))
-    aero, _ = store_aero(ctx, tenant[0], **example_aero(wing))
-    model, _job, _ = create_model(ctx, tenant[0], ModelCreate.model_validate(example_definition(st.row.id, wing, aero.id)))
-    assert run_once(ctx) == "succeeded"
+    model_id, _defn = build_aero_model(ctx, tenant[0])
 
     def fails(*a, **k):  # noqa: ANN002, ANN003, ANN202
         raise np.linalg.LinAlgError("SVD did not converge")
 
     monkeypatch.setattr(numerics_stability, "flutter_search", fails)
-    r = client.post(f"/v1/models/{model.id}/flutter", json={"flight": FLIGHT})
+    r = client.post(f"/v1/models/{model_id}/flutter", json={"flight": FLIGHT})
     is_problem(r, 422, "flight")
     assert "SVD" not in r.json()["detail"] and "flight" in r.json()["detail"]
+
+
+
+# --- pages and renderings: under the rate limit and the compute cap; job plots rendered once -------
+
+@pytest.fixture
+def capped(ctx, settings, tenant):  # noqa: ANN001, ANN201
+    """An in-process app with 1 request/s (burst 3) per key and one heavy computation at a time."""
+    from fastapi.testclient import TestClient
+
+    from app.main import create_app
+
+    s2 = settings.model_copy(update={"rate_limit_per_second": 1.0, "rate_limit_burst": 3, "heavy_concurrency": 1,
+                                     "log_json": False})
+    c2 = Context.create(s2)
+    model_id, _ = build_aero_model(c2, tenant[0])
+    with TestClient(create_app(s2, ctx=c2), raise_server_exceptions=False) as client:
+        yield client, c2, tenant[1], model_id
+    c2.close()
+
+
+def test_html_pages_are_charged_to_the_rate_limit(capped):  # noqa: ANN001
+    client, _ctx, key, model_id = capped
+    ok = client.post("/login", data={"key": key, "next": "/models"}, follow_redirects=False)
+    assert ok.status_code == 303, ok.text[:300]
+    for path in ("/models", f"/models/{model_id}"):
+        codes = [client.get(path).status_code for _ in range(10)]
+        assert 429 in codes, (path, codes)
+        assert codes.count(200) <= 5, (path, codes)     # the burst of 3, plus what 1/s refills meanwhile
+        import time
+
+        time.sleep(3.5)                                   # refill the bucket for the next path
+
+
+def _held_during(monkeypatch, ctx, module, name: str) -> list[bool]:  # noqa: ANN001
+    """Wrap ``module.name`` to record whether the compute cap was held while it ran."""
+    seen: list[bool] = []
+    real = getattr(module, name)
+
+    def wrapped(*a, **k):  # noqa: ANN002, ANN003, ANN202
+        free = ctx.heavy.acquire(blocking=False)
+        if free:
+            ctx.heavy.release()
+        seen.append(not free)
+        return real(*a, **k)
+
+    monkeypatch.setattr(module, name, wrapped)
+    return seen
+
+
+def test_pages_plots_and_downloads_run_under_the_compute_cap(capped, monkeypatch):  # noqa: ANN001
+    import time
+
+    from app import plots
+    from app.services import pages, stability
+
+    client, ctx, key, model_id = capped
+    h = {"X-API-Key": key}
+    page = _held_during(monkeypatch, ctx, pages, "model_page")
+    assert client.get(f"/models/{model_id}", headers=h).status_code == 200
+    rfa = _held_during(monkeypatch, ctx, plots, "rfa_fit_plot")
+    assert client.get(f"/v1/models/{model_id}/rfa/plot", headers=h).status_code == 200
+    time.sleep(3.5)
+    job = client.post(f"/v1/models/{model_id}/sweep-jobs", headers=h,
+                      json={"parameters": {"k_theta": [100.0, 300.0, 1000.0]}})
+    assert job.status_code == 202, job.text
+    assert run_once(ctx) == "succeeded"
+    renders = _held_during(monkeypatch, ctx, stability, "sweep_plot")
+    first = client.get(f"/v1/jobs/{job.json()['id']}/download", params={"format": "svg"}, headers=h)
+    assert first.status_code == 200 and first.headers["content-type"].startswith("image/svg+xml")
+    again = client.get(f"/v1/jobs/{job.json()['id']}/download", params={"format": "svg"}, headers=h)
+    assert again.status_code == 200 and again.content == first.content
+    assert page == [True] and rfa == [True]
+    assert renders == [True], "the job's plot is rendered once, under the cap, and served from the cache after"
