@@ -95,20 +95,25 @@ def solve_checked(entry: "CachedModel", vals: np.ndarray, field: str, **kw: Any)
 
 
 def load_reduced(ctx: Context, tenant_id: str, model_id: str, *, expect_version: int | None = None) -> CachedModel:
-    """Return the cached reduced model, loading it once from the store on a miss."""
-    version = ctx.models.get(("version", model_id))
+    """Return the cached reduced model, loading it once from the store on a miss.
+
+    The cache is keyed by (tenant, model id) and the database is asked for the
+    row with both: another tenant's model id misses the cache and finds no row,
+    exactly as a missing id does, so the two cannot be told apart by timing.
+    """
+    version = ctx.models.get(("version", tenant_id, model_id))
     if version is not None and (expect_version is None or version == expect_version):
-        entry = ctx.models.get((model_id, version))
+        entry = ctx.models.get((tenant_id, model_id, version))
         if entry is not None:
-            if entry.tenant_id != tenant_id:
-                raise NotFound(f"model {model_id} not found", field="model_id")
             return entry
     with _loading:
+        from sqlalchemy import select
+
         from app.numerics.fm import ReducedModel
 
         with ctx.db.session() as s:
-            row = s.get(Model, model_id)
-            if row is None or row.tenant_id != tenant_id:
+            row = s.scalar(select(Model).where(Model.id == model_id, Model.tenant_id == tenant_id))
+            if row is None:
                 raise NotFound(f"model {model_id} not found", field="model_id")
             if row.status != "ready":
                 raise Conflict(
@@ -123,9 +128,9 @@ def load_reduced(ctx: Context, tenant_id: str, model_id: str, *, expect_version:
             labels_sha = st.labels_sha256 if st else None
             basis = s.get(ModalBasis, row.modal_basis_id) if row.modal_basis_id else None
             basis_sha = basis.sha256 if basis is not None and basis.has_labels else None
-        cached = ctx.models.get((model_id, version))
+        cached = ctx.models.get((tenant_id, model_id, version))
         if cached is not None:
-            ctx.models.put(("version", model_id), version)
+            ctx.models.put(("version", tenant_id, model_id), version)
             return cached
         from app.numerics.aeroelastic import BasicAero
 
@@ -163,8 +168,8 @@ def load_reduced(ctx: Context, tenant_id: str, model_id: str, *, expect_version:
             entry.dMc = np.asarray(arrays["ctrl_dMc"])
         # The entry holds (views of) every loaded array: their bytes are what it costs the cache.
         nbytes = sum(a.nbytes for a in arrays.values()) + (labels.nbytes if labels is not None else 0)
-        ctx.models.put((model_id, version), entry, nbytes)
-        ctx.models.put(("version", model_id), version)
+        ctx.models.put((tenant_id, model_id, version), entry, nbytes)
+        ctx.models.put(("version", tenant_id, model_id), version)
         return entry
 
 

@@ -266,7 +266,7 @@ def test_the_model_cache_is_charged_the_bytes_an_entry_holds(world):  # noqa: AN
     small = LRUCache(32, maxbytes=held // 2)
     ctx_small = type(ctx)(settings=ctx.settings, db=ctx.db, blobs=ctx.blobs, models=small)
     queries.load_reduced(ctx_small, world.tenant, world.model)
-    assert small.nbytes == 0 and small.get((world.model, entry.build_version)) is None
+    assert small.nbytes == 0 and small.get((world.tenant, world.model, entry.build_version)) is None
 
 
 # --- ordinary input that used to answer 5xx, or fail only later in a job ---------------------------
@@ -505,3 +505,43 @@ def test_pages_plots_and_downloads_run_under_the_compute_cap(capped, monkeypatch
     assert again.status_code == 200 and again.content == first.content
     assert page == [True] and rfa == [True]
     assert renders == [True], "the job's plot is rendered once, under the cap, and served from the cache after"
+
+
+# --- timing: another tenant's model id takes the path of a missing id -----------------------------
+
+def test_not_yours_and_not_found_run_the_same_statements(client, ctx, tenant):  # noqa: ANN001
+    from sqlalchemy import event
+
+    from app.services.tenants import RevocationWatch, create_key, create_tenant
+
+    model_id, _ = build_aero_model(ctx, tenant[0])
+    body = {"variation": {"k_theta": 100.0}}
+    assert client.post(f"/v1/models/{model_id}/frequencies", json=body).status_code == 200   # now cached
+    other = create_tenant(ctx, "other")
+    _kid, other_key = create_key(ctx, other)
+    h = {"X-API-Key": other_key}
+    client.post("/v1/models/md_warm/frequencies", json=body, headers=h)     # the other key's auth cached
+    statements: list[str] = []
+
+    def record(conn, cursor, statement, params, context, executemany):  # noqa: ANN001, ANN202
+        import threading
+
+        if not isinstance(threading.current_thread(), RevocationWatch):     # its polls run on their own clock
+            statements.append(statement)
+
+    def run(mid: str) -> tuple[list[str], dict]:
+        statements.clear()
+        hits = ctx.models.hits
+        r = client.post(f"/v1/models/{mid}/frequencies", json=body, headers=h)
+        is_problem(r, 404, "model_id")
+        return list(statements), {"cache_hits": ctx.models.hits - hits,
+                                  "body": json.loads(r.text.replace(mid, "ID"))}
+
+    event.listen(ctx.db.engine, "before_cursor_execute", record)
+    try:
+        theirs = run(model_id)
+        missing = run("md_" + "0" * 32)
+    finally:
+        event.remove(ctx.db.engine, "before_cursor_execute", record)
+    assert theirs[0] and theirs == missing, (theirs, missing)
+    assert theirs[1]["cache_hits"] == 0, "another tenant's cached model must not be found in the cache"
