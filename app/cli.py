@@ -107,6 +107,22 @@ def local_key(ctx) -> tuple[str, str]:  # noqa: ANN001
     return tid, key
 
 
+def _exit_on_signal(signum: int, _frame) -> None:  # noqa: ANN001
+    raise SystemExit(128 + signum)
+
+
+def _die_with_parent() -> None:
+    """In a worker child, before exec: on Linux, have the kernel send it SIGTERM if the serving process
+    dies without stopping it (SIGKILL, a crash), so no worker outlives the server."""
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)       # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass
+
+
 def cmd_serve(settings: Settings, args: argparse.Namespace) -> int:
     import uvicorn
 
@@ -121,7 +137,7 @@ def cmd_serve(settings: Settings, args: argparse.Namespace) -> int:
     env = dict(os.environ)
     env.setdefault("FICTUS_DATA_DIR", str(settings.data_dir))
     for _ in range(args.workers):
-        workers.append(subprocess.Popen([sys.executable, "-m", "worker"], env=env))
+        workers.append(subprocess.Popen([sys.executable, "-m", "worker"], env=env, preexec_fn=_die_with_parent))
     base = f"http://{args.host}:{args.port}"
     print("\n" + "=" * 72)
     print(f"Fictus is starting at {base}")
@@ -131,8 +147,13 @@ def cmd_serve(settings: Settings, args: argparse.Namespace) -> int:
         print(f"  example model:   {model_id}  (GET {base}/v1/models/{model_id})")
     print(f"  data directory:  {settings.data_dir.resolve()}")
     print("=" * 72 + "\n", flush=True)
+    # uvicorn handles SIGTERM/SIGINT itself, shuts down, restores the handlers found here and raises the
+    # signal again: with Python's default SIGTERM action that would end the process before the
+    # ``finally`` below stops the workers, so SIGTERM is made to unwind like SIGINT does.
+    signal.signal(signal.SIGTERM, _exit_on_signal)
     try:
-        uvicorn.run("app.asgi:app", host=args.host, port=args.port, log_level="info", workers=1)
+        uvicorn.run("app.asgi:app", host=args.host, port=args.port, log_level="info", workers=1,
+                    limit_concurrency=settings.max_connections)
     finally:
         for w in workers:
             w.send_signal(signal.SIGTERM)
