@@ -150,6 +150,13 @@ def create_validation(
     if model.structure_id is None:
         raise Conflict("a model built from a modal basis has no finite-element model to validate against",
                        field="model_id")
+    from app.services.costs import check_build_memory
+    from app.services.structures import get_structure
+
+    # The direct full-order check solves as many modes as the build did, at most: the same memory bound.
+    st = get_structure(ctx, principal.tenant_id, model.structure_id)
+    n_cmp = min(body.n_modes or model.definition["n_modes"], model.definition["n_modes"])
+    check_build_memory(ctx, st.n_dof, n_cmp, st.nnz_mass + st.nnz_stiffness)
     entry = queries.load_reduced(ctx, principal.tenant_id, model_id)
     # The FM solve of the case refuses what the full-order check would (an indefinite actual mass).
     queries.solve_checked(entry, queries.values_matrix(entry, variation=body.variation), "variation")

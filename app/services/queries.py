@@ -196,6 +196,8 @@ def values_matrix(
         if len(lengths) > 1:
             raise InvalidInput("every batch column must have the same length", field="batch")
         n = lengths.pop() if lengths else 1
+        if n == 0:
+            raise InvalidInput("batch columns need at least one value", field="batch")
         if max_batch and n > max_batch:
             raise PayloadTooLarge(f"{n} variations exceed the limit of {max_batch} per request", field="batch")
         vals = np.tile(entry.basic, (n, 1))

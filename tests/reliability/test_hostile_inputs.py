@@ -176,6 +176,12 @@ def test_bad_fixed_values_answer_422_at_the_request(world, variant):  # noqa: AN
 
 # --- mode shapes: no repeated DOFs; cases x DOFs x modes bounded before the solve -----------------
 
+def test_empty_batches_answer_422(world):  # noqa: ANN001
+    for body in ('{"batch": {"k_theta": []}}', '{"batch": {"k_theta": []}, "mode_shape_dofs": [{"dof": 1}]}',
+                 '{"variations": []}'):
+        is_problem(post_raw(world, "/frequencies", body), 422)
+
+
 def test_repeated_mode_shape_dofs_answer_422(world):  # noqa: ANN001
     wing = example_wing()
     label = [int(x) for x in wing.dof_labels[5]]
@@ -545,3 +551,18 @@ def test_not_yours_and_not_found_run_the_same_statements(client, ctx, tenant):  
         event.remove(ctx.db.engine, "before_cursor_execute", record)
     assert theirs[0] and theirs == missing, (theirs, missing)
     assert theirs[1]["cache_hits"] == 0, "another tenant's cached model must not be found in the cache"
+
+
+def test_a_validation_larger_than_the_deployment_holds_is_refused(client, ctx, tenant):  # noqa: ANN001
+    from app.services.costs import build_bytes
+
+    model_id, defn = build_aero_model(ctx, tenant[0])
+    wing = example_wing()
+    need = build_bytes(wing.n_dof, 5, int(wing.K.nnz + wing.M.nnz))
+    ctx.settings.max_build_bytes = need - 1           # the full-order check of 5 modes no longer fits
+    r = client.post(f"/v1/models/{model_id}/validations", json={"variation": {"k_theta": 100.0}, "n_modes": 5})
+    is_problem(r, 413, "n_modes")
+    assert r.json()["estimate_bytes"] == need and r.json()["limit_name"] == "FICTUS_MAX_BUILD_BYTES"
+    ctx.settings.max_build_bytes = need
+    r = client.post(f"/v1/models/{model_id}/validations", json={"variation": {"k_theta": 100.0}, "n_modes": 5})
+    assert r.status_code == 202, r.text[:300]
