@@ -30,7 +30,19 @@ class Settings(BaseSettings):
     max_decoded_bytes: int = Field(
         4 * 1024**3, ge=1, description="Most bytes decoded (decompressed) from one uploaded file."
     )
+    max_build_bytes: int = Field(
+        4 * 1024**3, ge=1, description="Most memory one build may need (estimated from DOFs x modes and matrix "
+        "entries before it is queued, app.services.costs); larger definitions answer 413."
+    )
     max_batch: int = Field(100_000, description="Most variations in one synchronous request.")
+    max_response_values: int = Field(
+        8_000_000, ge=1, description="Most numbers in one frequency answer (cases x modes x (4 + mode-shape DOFs))."
+    )
+    max_sweep_points: int = Field(250_000, ge=1, description="Most grid points of one sweep job (frequencies only).")
+    max_sweep_flutter_points: int = Field(
+        100_000, ge=1, description="Most flutter points (grid points or Monte-Carlo samples) of one job; large jobs "
+        "run as parts that interleave with other work (FICTUS_SWEEP_PART_POINTS)."
+    )
 
     lease_seconds: float = Field(30.0, gt=0)
     heartbeat_seconds: float | None = None

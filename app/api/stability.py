@@ -34,6 +34,7 @@ from app.schemas.stability import (
 )
 from app.services import jobs as jobq
 from app.services import stability as svc
+from app.services.cache import LRUCache
 from app.services.context import Context
 from app.services.queries import load_reduced
 from app.services.tenants import Principal
@@ -42,7 +43,7 @@ router = APIRouter(prefix="/v1", tags=["stability"])
 MEDIA = {"svg": "image/svg+xml", "png": "image/png", "csv": "text/csv", "npz": "application/x-npz"}
 
 
-def _heavy(ctx: Context, compute):  # noqa: ANN001, ANN202
+def heavy(ctx: Context, compute):  # noqa: ANN001, ANN202
     """Run a stability computation under the process's heavy-query semaphore.
 
     Flutter searches take tens to hundreds of milliseconds of CPU; capping how
@@ -52,6 +53,11 @@ def _heavy(ctx: Context, compute):  # noqa: ANN001, ANN202
         return compute()
 
 
+_renders = LRUCache(64, maxbytes=64 * 1024**2)
+"""Rendered downloads of succeeded sweep jobs per (tenant, job, format): a job's result never changes,
+so a repeated download costs no rendering."""
+
+
 def _json(out: Any) -> Response:
     return Response(orjson.dumps(out, option=orjson.OPT_SERIALIZE_NUMPY), media_type="application/json")
 
@@ -59,13 +65,13 @@ def _json(out: Any) -> Response:
 @router.post("/models/{model_id}/flutter", summary="Flutter and divergence crossings of an actual case",
              responses=content(FlutterResult))
 def flutter(model_id: str, body: FlutterQuery, principal: Principal = Depends(get_principal), ctx: Context = Depends(get_ctx)) -> Response:
-    return _json(_heavy(ctx, lambda: svc.flutter(ctx, principal.tenant_id, model_id, body)))
+    return _json(heavy(ctx, lambda: svc.flutter(ctx, principal.tenant_id, model_id, body)))
 
 
 @router.post("/models/{model_id}/root-locus", summary="Tracked root-locus branches vs q (JSON, SVG or PNG)",
              responses=content(RootLocusResult, "image/svg+xml", "image/png"))
 def root_locus(model_id: str, body: RootLocusQuery, principal: Principal = Depends(get_principal), ctx: Context = Depends(get_ctx)) -> Response:
-    out = _heavy(ctx, lambda: svc.root_locus(ctx, principal.tenant_id, model_id, body))
+    out = heavy(ctx, lambda: svc.root_locus(ctx, principal.tenant_id, model_id, body))
     if isinstance(out, bytes):
         return Response(out, media_type=MEDIA[body.format])
     return _json(out)
@@ -74,7 +80,7 @@ def root_locus(model_id: str, body: RootLocusQuery, principal: Principal = Depen
 @router.post("/models/{model_id}/state-space", summary="Eq. 14 system matrix A (and B) at (q, V)",
              responses=content(StateSpaceResult, "application/x-npz"))
 def state_space(model_id: str, body: StateSpaceQuery, principal: Principal = Depends(get_principal), ctx: Context = Depends(get_ctx)) -> Response:
-    out = _heavy(ctx, lambda: svc.state_space(ctx, principal.tenant_id, model_id, body))
+    out = heavy(ctx, lambda: svc.state_space(ctx, principal.tenant_id, model_id, body))
     if isinstance(out, bytes):
         return Response(out, media_type=MEDIA["npz"], headers={"Content-Disposition": f'attachment; filename="{model_id}-state-space.npz"'})
     return _json(out)
@@ -84,7 +90,7 @@ def state_space(model_id: str, body: StateSpaceQuery, principal: Principal = Dep
              responses=content(FrequencyResponseResult, "image/svg+xml", "image/png"))
 def frequency_response(model_id: str, body: FrequencyResponseQuery, principal: Principal = Depends(get_principal),
                        ctx: Context = Depends(get_ctx)) -> Response:
-    out = _heavy(ctx, lambda: svc.frequency_response(ctx, principal.tenant_id, model_id, body))
+    out = heavy(ctx, lambda: svc.frequency_response(ctx, principal.tenant_id, model_id, body))
     return Response(out, media_type=MEDIA[body.format]) if isinstance(out, bytes) else _json(out)
 
 
@@ -92,7 +98,7 @@ def frequency_response(model_id: str, body: FrequencyResponseQuery, principal: P
              responses=content(TimeResponseResult, "image/svg+xml", "image/png"))
 def time_response(model_id: str, body: TimeResponseQuery, principal: Principal = Depends(get_principal),
                   ctx: Context = Depends(get_ctx)) -> Response:
-    out = _heavy(ctx, lambda: svc.time_response(ctx, principal.tenant_id, model_id, body))
+    out = heavy(ctx, lambda: svc.time_response(ctx, principal.tenant_id, model_id, body))
     return Response(out, media_type=MEDIA[body.format]) if isinstance(out, bytes) else _json(out)
 
 
@@ -108,7 +114,7 @@ def _render_sweep(result: dict[str, Any], fmt: str) -> Response:
              responses={**content(SweepResult, "text/csv", "image/svg+xml", "image/png"),
                         413: {"description": "Too many points: submit a sweep job."}})
 def sweep(model_id: str, body: SweepQuery, principal: Principal = Depends(get_principal), ctx: Context = Depends(get_ctx)) -> Response:
-    return _render_sweep(_heavy(ctx, lambda: svc.sweep(ctx, principal.tenant_id, model_id, body)), body.format)
+    return _render_sweep(heavy(ctx, lambda: svc.sweep(ctx, principal.tenant_id, model_id, body)), body.format)
 
 
 @router.post("/models/{model_id}/sweep-jobs", status_code=202, response_model=JobOut, summary="Run a large sweep as a background job")
@@ -120,9 +126,9 @@ def sweep_job(
     ctx: Context = Depends(get_ctx),
 ) -> JobOut:
     entry = load_reduced(ctx, principal.tenant_id, model_id)
-    svc.sweep_grid(entry, body)
     if body.flutter is not None:
         svc._need_aero(entry)
+    svc.check_sweep(ctx, entry, body, model_id, synchronous=False)
     return enqueue_once(ctx, principal.tenant_id, "sweep", model_id, body.model_dump(mode="json"), idempotency_key,
                         f"POST /v1/models/{model_id}/sweep-jobs")
 
@@ -146,8 +152,15 @@ def monte_carlo_job(
     """
     from app.services.sweep_jobs import monte_carlo_values
 
+    from app.errors import PayloadTooLarge
+
     entry = load_reduced(ctx, principal.tenant_id, model_id)
     svc._need_aero(entry)
+    limit = ctx.settings.max_sweep_flutter_points
+    if body.n_samples > limit:
+        raise PayloadTooLarge(f"{body.n_samples} samples exceed the limit of {limit} flutter points per job "
+                              "(FICTUS_MAX_SWEEP_FLUTTER_POINTS)", field="n_samples",
+                              extra={"limit": limit, "limit_name": "FICTUS_MAX_SWEEP_FLUTTER_POINTS"})
     check = body.model_copy(update={"n_samples": 16})
     monte_carlo_values(entry, check)      # names, correlation and covariance checked before queueing
     return enqueue_once(ctx, principal.tenant_id, "monte_carlo", model_id, body.model_dump(mode="json"),
@@ -180,8 +193,15 @@ def download(
         if format != "csv":
             raise InvalidInput("a Monte-Carlo job's samples download as format=csv; its summary is the job's "
                                "result (GET /v1/jobs/{job_id})", field="format")
-        return Response(_heavy(ctx, lambda: monte_carlo_csv(result, ctx.blobs.get_arrays(sha))), media_type=MEDIA["csv"])
-    return _render_sweep(result, format)
+        return Response(heavy(ctx, lambda: monte_carlo_csv(result, ctx.blobs.get_arrays(sha))), media_type=MEDIA["csv"])
+    if format == "json":
+        return _json(result)
+    key = (principal.tenant_id, job_id, format)
+    body = _renders.get(key)
+    if body is None:
+        body = heavy(ctx, lambda: _render_sweep(result, format).body)
+        _renders.put(key, body, len(body))
+    return Response(body, media_type=MEDIA[format])
 
 
 @router.get("/models/{model_id}/rfa", summary="The fitted Eq. 13 matrices (JSON or .npz) and fit diagnostics",
@@ -223,11 +243,16 @@ def rfa_plot(
     entry = load_reduced(ctx, principal.tenant_id, model_id)
     svc._need_aero(entry)
     a = entry.aero
+    from app.plots.rfa import MAX_TERMS
+
     pairs = [tuple(int(x) for x in t.split(",")) for t in terms.split(";")]
+    if len(pairs) > MAX_TERMS:
+        raise InvalidInput(f"{len(pairs)} terms; a plot shows at most {MAX_TERMS}", field="terms")
     n_r, n_c = a.Q_b.shape[1:]
     bad = [p for p in pairs if not (p[0] < n_r and p[1] < n_c)]
     if bad:
         raise InvalidInput(f"terms {bad} outside the {n_r} x {n_c} table", field="terms")
     k_fine = np.linspace(a.k[0], a.k[-1], 200)
-    return Response(plots.rfa_fit_plot(a.k, a.Q_b, a.rfa.evaluate(k_fine), terms=pairs, k_fine=k_fine, fmt=format),
+    return Response(heavy(ctx, lambda: plots.rfa_fit_plot(a.k, a.Q_b, a.rfa.evaluate(k_fine), terms=pairs,
+                                                          k_fine=k_fine, fmt=format)),
                     media_type=MEDIA[format])

@@ -15,8 +15,8 @@ from sqlalchemy import select
 
 from app.blobs import arrays_to_sparse
 from app.db.models import Job, Matrix, Model, Structure, new_id
-from app.errors import InvalidInput, NotFound
-from app.schemas.models import ModelCreate
+from app.errors import InvalidInput, NotFound, invalid_numerics
+from app.schemas.models import DofRef, ModelCreate
 from app.services import jobs as jobq
 from app.services.context import Context
 from app.services.dofs import resolve_dofs
@@ -118,6 +118,8 @@ def resolve_definition(
                 raise InvalidInput("a spring needs two different DOFs", field=f"{f}.sites")
             families.append(spring_family(v.name, n, idx[0], idx[1] if len(idx) == 2 else None, nominal=v.nominal))
         elif v.kind == "mass":
+            if len(set(idx)) != len(idx):
+                raise InvalidInput("sites repeat a DOF (by index or by grid and component)", field=f"{f}.sites")
             families.append(mass_family(v.name, n, idx, nominal=v.nominal, weights=v.weights))
         else:
             dK = _pattern(ctx, tenant_id, v.stiffness_matrix_id, n, f"{f}.stiffness_matrix_id") if load_patterns else None
@@ -184,12 +186,13 @@ def check_aero(ctx: Context, tenant_id: str, defn: ModelCreate, n_dof: int, *, m
     kw.update(zero_A2_columns=[c for c in kw["zero_A2_columns"] if c == 0], max_iter=2, weighting="normalized")
     try:
         fit_basic_aero(k, probe, b=row.semichord, mach=row.mach, omega_b=np.ones(1), zeta=0.01, **kw)
-    except ValueError as exc:
-        raise InvalidInput(str(exc), field="aero.rfa") from None
+    except (ValueError, ArithmeticError) as exc:
+        raise invalid_numerics(exc, "aero.rfa") from None
 
 
-def _source(ctx: Context, tenant_id: str, defn: ModelCreate) -> tuple[int, np.ndarray | None, bool]:
-    """(number of DOFs the definition refers to, their labels, built from a modal basis?)"""
+def _source(ctx: Context, tenant_id: str, defn: ModelCreate) -> tuple[int, np.ndarray | None, bool, int]:
+    """(number of DOFs the definition refers to, their labels, built from a modal basis?, stored entries
+    of K and M)"""
     if defn.modal_basis_id is not None:
         from app.services.modal import get_modal_basis
 
@@ -197,10 +200,10 @@ def _source(ctx: Context, tenant_id: str, defn: ModelCreate) -> tuple[int, np.nd
         if defn.n_modes > mb.n_modes:
             raise InvalidInput(f"n_modes must be <= the basis's {mb.n_modes} modes", field="n_modes")
         labels = ctx.blobs.get_arrays(mb.sha256).get("labels") if mb.has_labels else None
-        return mb.n_dof, labels, True
+        return mb.n_dof, labels, True, 0
     st = get_structure(ctx, tenant_id, defn.structure_id)
     labels = ctx.blobs.get_arrays(st.labels_sha256)["labels"] if st.labels_sha256 else None
-    return st.n_dof, labels, False
+    return st.n_dof, labels, False, int(st.nnz_mass + st.nnz_stiffness)
 
 
 def create_model(
@@ -216,7 +219,10 @@ def create_model(
 
     from app.services import idempotency
 
-    n, labels, modal = _source(ctx, tenant_id, defn)
+    from app.services.costs import check_build_memory
+
+    n, labels, modal, nnz = _source(ctx, tenant_id, defn)
+    check_build_memory(ctx, n, defn.n_modes, nnz)
     resolve_definition(ctx, tenant_id, defn, n, labels, load_patterns=True, modal=modal)
     check_aero(ctx, tenant_id, defn, n, modal=modal)
     if defn.control is not None:

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from app.db.models import Model
-from app.errors import Conflict, InvalidInput, NotFound, PayloadTooLarge
+from app.errors import Conflict, InvalidInput, NotFound, PayloadTooLarge, invalid_numerics
 from app.schemas.models import ControlSpec, DofRef
 from app.services.context import Context
 from app.services.control import resolve_control, sensor_matrix_for
@@ -73,22 +73,55 @@ class CachedModel:
 
 _loading = threading.Lock()
 
+MAX_ABS_VALUE = 1e100
+"""Largest accepted magnitude of a variation value.
+
+Values enter Eqs. 16-17 as (value - basic) times the reduced increments; far
+beyond any physical value in consistent units they overflow to infinity and
+every answer would be meaningless, so they are refused at the request.
+"""
+
+
+def check_values(vals: np.ndarray, names: list[str], field: str) -> None:
+    """Refuse NaN, infinite and absurdly large variation values, naming the parameter."""
+    bad = ~np.isfinite(vals) | (np.abs(np.nan_to_num(vals, nan=np.inf)) > MAX_ABS_VALUE)
+    if bad.any():
+        r, c = (int(x) for x in np.argwhere(bad)[0])
+        name = names[c] if c < len(names) else f"#{c}"
+        raise InvalidInput(
+            f"{name} = {float(vals[r, c])!r}: variation values must be finite numbers of magnitude at most "
+            f"{MAX_ABS_VALUE:g}", field=field)
+
+
+def solve_checked(entry: "CachedModel", vals: np.ndarray, field: str, **kw: Any):  # noqa: ANN201
+    """:meth:`CachedModel.solve`, with a case the numerics refuse (e.g. a mass variation that makes
+    the actual mass matrix indefinite) reported as invalid input on ``field``."""
+    try:
+        return entry.solve(vals, **kw)
+    except (ValueError, ArithmeticError) as exc:
+        raise invalid_numerics(exc, field) from None
+
 
 def load_reduced(ctx: Context, tenant_id: str, model_id: str, *, expect_version: int | None = None) -> CachedModel:
-    """Return the cached reduced model, loading it once from the store on a miss."""
-    version = ctx.models.get(("version", model_id))
+    """Return the cached reduced model, loading it once from the store on a miss.
+
+    The cache is keyed by (tenant, model id) and the database is asked for the
+    row with both: another tenant's model id misses the cache and finds no row,
+    exactly as a missing id does, so the two cannot be told apart by timing.
+    """
+    version = ctx.models.get(("version", tenant_id, model_id))
     if version is not None and (expect_version is None or version == expect_version):
-        entry = ctx.models.get((model_id, version))
+        entry = ctx.models.get((tenant_id, model_id, version))
         if entry is not None:
-            if entry.tenant_id != tenant_id:
-                raise NotFound(f"model {model_id} not found", field="model_id")
             return entry
     with _loading:
+        from sqlalchemy import select
+
         from app.numerics.fm import ReducedModel
 
         with ctx.db.session() as s:
-            row = s.get(Model, model_id)
-            if row is None or row.tenant_id != tenant_id:
+            row = s.scalar(select(Model).where(Model.id == model_id, Model.tenant_id == tenant_id))
+            if row is None:
                 raise NotFound(f"model {model_id} not found", field="model_id")
             if row.status != "ready":
                 raise Conflict(
@@ -103,9 +136,9 @@ def load_reduced(ctx: Context, tenant_id: str, model_id: str, *, expect_version:
             labels_sha = st.labels_sha256 if st else None
             basis = s.get(ModalBasis, row.modal_basis_id) if row.modal_basis_id else None
             basis_sha = basis.sha256 if basis is not None and basis.has_labels else None
-        cached = ctx.models.get((model_id, version))
+        cached = ctx.models.get((tenant_id, model_id, version))
         if cached is not None:
-            ctx.models.put(("version", model_id), version)
+            ctx.models.put(("version", tenant_id, model_id), version)
             return cached
         from app.numerics.aeroelastic import BasicAero
 
@@ -136,8 +169,10 @@ def load_reduced(ctx: Context, tenant_id: str, model_id: str, *, expect_version:
             entry.C_s = sensor_matrix_for(reduced, rc)
             entry.M_cb = np.asarray(arrays["ctrl_M_cb"])
             entry.dMc = np.asarray(arrays["ctrl_dMc"])
-        ctx.models.put((model_id, version), entry)
-        ctx.models.put(("version", model_id), version)
+        # The entry holds (views of) every loaded array: their bytes are what it costs the cache.
+        nbytes = sum(a.nbytes for a in arrays.values()) + (labels.nbytes if labels is not None else 0)
+        ctx.models.put((tenant_id, model_id, version), entry, nbytes)
+        ctx.models.put(("version", tenant_id, model_id), version)
         return entry
 
 
@@ -164,6 +199,8 @@ def values_matrix(
         if len(lengths) > 1:
             raise InvalidInput("every batch column must have the same length", field="batch")
         n = lengths.pop() if lengths else 1
+        if n == 0:
+            raise InvalidInput("batch columns need at least one value", field="batch")
         if max_batch and n > max_batch:
             raise PayloadTooLarge(f"{n} variations exceed the limit of {max_batch} per request", field="batch")
         vals = np.tile(entry.basic, (n, 1))
@@ -188,15 +225,75 @@ def values_matrix(
         for k, v in variation.items():
             vals[0, index[k]] = v
         field = "variation"
-    if not np.isfinite(vals).all():
-        raise InvalidInput("variation values must be finite numbers", field=field)
+    check_values(vals, names, field)
     return vals
 
 
 def resolve_query_dofs(entry: CachedModel, refs: list[DofRef] | None) -> list[int] | None:
     if not refs:
         return None
-    return resolve_dofs(refs, entry.n_dof, entry.labels, "mode_shape_dofs")
+    dofs = resolve_dofs(refs, entry.n_dof, entry.labels, "mode_shape_dofs")
+    first: dict[int, int] = {}
+    for i, d in enumerate(dofs):
+        if d in first:
+            raise InvalidInput(f"mode_shape_dofs[{i}] is DOF {d} again (as mode_shape_dofs[{first[d]}]); "
+                               "give each DOF once", field=f"mode_shape_dofs[{i}]")
+        first[d] = i
+    return dofs
+
+
+SOLVE_BYTES_PER_CASE_MODE2 = 160
+"""Working memory of :func:`~app.numerics.fm.solve_variations` per case and per n_f² entry, bytes
+(measured with tracemalloc on the example wing: 152 at 2000 cases, 73 at 20000)."""
+SOLVE_CHUNK_BYTES = 64 * 1024**2
+"""Working memory one chunk of cases may take; a large batch is solved chunk by chunk."""
+
+
+def check_response_size(ctx: Context, n_cases: int, n_modes: int, n_params: int, n_dofs: int) -> None:
+    """Refuse, before solving, a frequency answer of more numbers than ``FICTUS_MAX_RESPONSE_VALUES``.
+
+    Per case: the values, four arrays per mode (Hz, rad/s, error estimate,
+    flag) and the mode shapes at the requested DOFs.
+    """
+    limit = ctx.settings.max_response_values
+    count = n_cases * (n_params + 4 * n_modes + n_dofs * n_modes)
+    if count > limit:
+        field = "mode_shape_dofs" if n_dofs and n_cases * (n_params + 4 * n_modes) <= limit else "variations"
+        raise PayloadTooLarge(
+            f"the answer would hold {count} numbers ({n_cases} cases x {n_modes} modes"
+            + (f" x {n_dofs} mode-shape DOFs" if n_dofs else "")
+            + f"), more than the limit of {limit} (FICTUS_MAX_RESPONSE_VALUES); ask for fewer cases, "
+            "modes (n_modes) or mode_shape_dofs", field=field,
+            extra={"limit": limit, "limit_name": "FICTUS_MAX_RESPONSE_VALUES", "values": count})
+
+
+def solve_frequencies(entry: CachedModel, vals: np.ndarray, field: str, *, dofs: list[int] | None = None,
+                      threshold: float | None = None, sensitivities: bool = False) -> dict[str, np.ndarray]:
+    """Frequencies, error estimates, flags (and mode shapes) of many cases, solved in chunks.
+
+    Each chunk's working memory (``GM_ba``, ``GK_ba``, ``chi_a``... of shape
+    (cases, n_f, n_f)) stays under :data:`SOLVE_CHUNK_BYTES`; only the
+    per-mode results of every case are kept.  With ``sensitivities``,
+    ``domega_dp`` (cases, modes, parameters) holds d omega / dp (Eq. 23
+    eigenvalue sensitivities, :func:`app.numerics.sensitivity.frequency_sensitivity`).
+    """
+    n_f = int(entry.reduced.n_f)
+    chunk = max(1, SOLVE_CHUNK_BYTES // (SOLVE_BYTES_PER_CASE_MODE2 * n_f * n_f))
+    parts: dict[str, list[np.ndarray]] = {"omega_a": [], "error": [], "flagged": [], "unstable": [], "mode_shapes": [],
+                                          "domega_dp": []}
+    red = entry.reduced
+    for i in range(0, vals.shape[0], chunk):
+        sol = solve_checked(entry, vals[i:i + chunk], field, dofs=dofs, threshold=threshold)
+        for k, arrs in parts.items():
+            a = getattr(sol, k, None)
+            if a is not None:
+                arrs.append(np.asarray(a))
+        if sensitivities:
+            from app.numerics.sensitivity import frequency_sensitivity
+
+            parts["domega_dp"].append(frequency_sensitivity(np.asarray(sol.chi_a), np.asarray(sol.lambda_a),
+                                                            red.dM_b, red.dK_b))
+    return {k: np.concatenate(v) for k, v in parts.items() if v}
 
 
 def frequencies(
@@ -225,12 +322,12 @@ def frequencies(
     vals = values_matrix(entry, variation=variation, variations=variations, batch=batch, max_batch=ctx.settings.max_batch)
     dofs = resolve_query_dofs(entry, mode_shape_dofs)
     threshold = error_threshold or entry.threshold
-    try:
-        sol = entry.solve(vals, dofs=dofs, threshold=threshold)
-    except ValueError as exc:
-        raise InvalidInput(str(exc), field="variation") from None
-    omega = np.asarray(sol.omega_a)
-    m = omega.shape[1] if n_modes is None else min(n_modes, omega.shape[1])
+    n_f = int(entry.reduced.n_f)
+    m = n_f if n_modes is None else min(n_modes, n_f)
+    check_response_size(ctx, vals.shape[0], m, vals.shape[1], len(dofs or ()))
+    field = "batch" if batch is not None else "variations" if variations is not None else "variation"
+    sol = solve_frequencies(entry, vals, field, dofs=dofs, threshold=threshold, sensitivities=sensitivities)
+    omega = sol["omega_a"]
     c = np.ascontiguousarray
     out: dict[str, Any] = {
         "model_id": model_id,
@@ -241,19 +338,14 @@ def frequencies(
         "values": c(vals),
         "frequency_hz": c(omega[:, :m] / (2 * np.pi)),
         "omega_rad_s": c(omega[:, :m]),
-        "error_estimate": c(np.asarray(sol.error)[:, :m]),
-        "flagged": c(np.asarray(sol.flagged)[:, :m]),
+        "error_estimate": c(sol["error"][:, :m]),
+        "flagged": c(sol["flagged"][:, :m]),
         "error_threshold": threshold,
     }
-    unstable = getattr(sol, "unstable", None)
-    if unstable is not None:
-        out["unstable"] = c(np.asarray(unstable))
+    if "unstable" in sol:
+        out["unstable"] = c(sol["unstable"])
     if sensitivities:
-        from app.numerics.sensitivity import frequency_sensitivity
-
-        red = entry.reduced
-        dw = frequency_sensitivity(np.asarray(sol.chi_a), np.asarray(sol.lambda_a), red.dM_b, red.dK_b)
-        out["domega_dp"] = c(dw[:, :m])
+        out["domega_dp"] = c(sol["domega_dp"][:, :m])
     if dofs is not None:
-        out["mode_shapes"] = {"dofs": dofs, "values": c(np.asarray(sol.mode_shapes)[:, :, :m])}
+        out["mode_shapes"] = {"dofs": dofs, "values": c(sol["mode_shapes"][:, :, :m])}
     return out

@@ -8,12 +8,14 @@ Every query reuses the basic system's single rational approximation
 from __future__ import annotations
 
 import io
+import math
+import re
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from app.errors import Conflict, InvalidInput, PayloadTooLarge
+from app.errors import Conflict, InvalidInput, PayloadTooLarge, invalid_numerics
 from app.schemas.stability import (
     Flight,
     FlutterQuery,
@@ -24,7 +26,14 @@ from app.schemas.stability import (
     TimeResponseQuery,
 )
 from app.services.context import Context
-from app.services.queries import CachedModel, load_reduced, values_matrix
+from app.services.queries import (
+    CachedModel,
+    check_values,
+    load_reduced,
+    solve_checked,
+    solve_frequencies,
+    values_matrix,
+)
 
 if TYPE_CHECKING:
     from app.numerics.control.blocks import ControlLaw
@@ -57,11 +66,11 @@ def _flight_kwargs(f: Flight) -> dict[str, Any]:
     return kw
 
 
-def _matrices(entry: CachedModel, vals: np.ndarray, damping: str,
-              keep: dict | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _matrices(entry: CachedModel, vals: np.ndarray, damping: str, keep: dict | None = None,
+              field: str = "variation") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     from app.numerics.aeroelastic import structural_matrices
 
-    sol = entry.solve(vals)
+    sol = solve_checked(entry, vals, field)
     if keep is not None:
         keep["solution"] = sol  # reused by the crossing estimates
     return structural_matrices(sol, np.asarray(entry.reduced.GB_b), damping)
@@ -153,8 +162,8 @@ def _solve_flutter(entry: CachedModel, body: FlutterQuery, vals: np.ndarray,
             return closed_loop_flutter(system, entry.control.actuators, entry.C_s, law, q_rtol=body.q_rtol,
                                        M_cb=entry.control_mass(vals[0]), **kw)
         return flutter_search(system, q_rtol=body.q_rtol, **kw)
-    except ValueError as exc:
-        raise InvalidInput(str(exc), field="flight") from None
+    except (ValueError, ArithmeticError) as exc:
+        raise invalid_numerics(exc, "flight") from None
 
 
 def flutter(ctx: Context, tenant_id: str, model_id: str, body: FlutterQuery) -> dict[str, Any]:
@@ -213,8 +222,8 @@ def root_locus(ctx: Context, tenant_id: str, model_id: str, body: RootLocusQuery
             locus = _solve_flutter(entry, body, vals).root_locus
         else:
             locus = rl(_system(entry, vals, body.damping), **_flight_kwargs(body.flight))
-    except ValueError as exc:
-        raise InvalidInput(str(exc), field="flight") from None
+    except (ValueError, ArithmeticError) as exc:
+        raise invalid_numerics(exc, "flight") from None
     idx = [i for i, br in enumerate(locus.branches)
            if (br.kind == "structural" and getattr(br, "upper", True)) or (body.include_lags and br.kind != "structural")]
     branches = []
@@ -255,6 +264,7 @@ def state_space(ctx: Context, tenant_id: str, model_id: str, body: StateSpaceQue
     if r.A0.shape[1] > n:
         B = input_matrices(GM[0], r.A0, r.A1, r.A2, r.D, r.E, r.R, body.dynamic_pressure, body.velocity, entry.aero.b)
         out["B"] = np.asarray(B).reshape(np.asarray(B).shape[-2:])
+    _check_finite_system(out, body.dynamic_pressure, body.velocity, entry.aero.b)
     states = [f"xi_{i + 1}" for i in range(n)] + [f"xidot_{i + 1}" for i in range(n)] + [f"xa_{i + 1}" for i in range(r.R.size)]
     if body.format == "npz":
         buf = io.BytesIO()
@@ -271,15 +281,85 @@ def state_space(ctx: Context, tenant_id: str, model_id: str, body: StateSpaceQue
     }
 
 
-def sweep_grid(entry: CachedModel, body: SweepQuery) -> tuple[list[str], np.ndarray, tuple[int, ...]]:
+def sweep_size(body: SweepQuery) -> int:
+    """Points of the sweep's grid: the product of the parameter lists' lengths (exact, no overflow)."""
+    return math.prod(len(v) for v in body.parameters.values())
+
+
+def sweep_limit(ctx: Context, body: SweepQuery, *, synchronous: bool) -> tuple[int, str]:
+    """Most grid points this sweep may have, and the name of the limit."""
+    s = ctx.settings
+    if synchronous:
+        if body.flutter is not None:
+            return MAX_SYNC_FLUTTER_POINTS, "synchronous flutter sweep points"
+        return s.max_batch, "FICTUS_MAX_BATCH"
+    if body.flutter is not None:
+        return s.max_sweep_flutter_points, "FICTUS_MAX_SWEEP_FLUTTER_POINTS"
+    return s.max_sweep_points, "FICTUS_MAX_SWEEP_POINTS"
+
+
+def check_sweep(ctx: Context, entry: CachedModel, body: SweepQuery, model_id: str, *, synchronous: bool) -> None:
+    """Everything about a sweep that can be refused before its grid exists.
+
+    The size is the product of the list lengths, checked before any array is
+    allocated. Values must be finite and bounded. The actual mass matrix is
+    affine in the variation values, and the set of values where it is
+    positive definite is convex, so checking the grid's corners (at most four
+    cases) proves every point of the box valid, or names a point that is not.
+    """
     names = list(body.parameters)
     index = {n: i for i, n in enumerate(entry.names)}
-    unknown = [n for n in list(names) + list(body.fixed) if n not in index]
+    unknown = [n for n in names if n not in index]
     if unknown:
         raise InvalidInput(f"unknown variation name(s) {unknown}; this model has {entry.names}", field="parameters")
+    unknown = [n for n in body.fixed if n not in index]
+    if unknown:
+        raise InvalidInput(f"unknown variation name(s) {unknown}; this model has {entry.names}", field="fixed")
+    both = sorted(set(names) & set(body.fixed))
+    if both:
+        raise InvalidInput(f"{both} both swept and fixed; give each parameter once", field="fixed")
+    n_pts = sweep_size(body)
+    limit, limit_name = sweep_limit(ctx, body, synchronous=synchronous)
+    if n_pts > limit:
+        extra: dict[str, Any] = {"limit": limit, "limit_name": limit_name, "points": n_pts}
+        hint = ""
+        if synchronous:
+            extra["job_endpoint"] = f"/v1/models/{model_id}/sweep-jobs"
+            hint = f"; submit it as a job with POST /v1/models/{model_id}/sweep-jobs"
+        raise PayloadTooLarge(f"{n_pts} sweep points exceed the {'synchronous ' if synchronous else ''}limit of "
+                              f"{limit} ({limit_name}){hint}", field="parameters", extra=extra)
+    fixed = np.array([list(body.fixed.values())], dtype=float)
+    check_values(fixed, list(body.fixed), "fixed")
+    for n in names:
+        check_values(np.asarray(body.parameters[n], dtype=float)[:, None], [n], f"parameters.{n}")
+    base = entry.basic.copy()
+    for n, v in body.fixed.items():
+        base[index[n]] = v
+    corners = [base]
+    for n in names:
+        g = body.parameters[n]
+        lo, hi = min(g), max(g)
+        nxt = []
+        for c in corners:
+            for v in ((lo, hi) if hi != lo else (lo,)):
+                c2 = c.copy()
+                c2[index[n]] = v
+                nxt.append(c2)
+        corners = nxt
+    for c in corners:
+        try:
+            entry.solve(c[None, :])
+        except ValueError as exc:
+            at = ", ".join(f"{n} = {float(c[index[n]])!r}" for n in names + list(body.fixed))
+            reason = re.sub(r" for case\(s\) \[[^\]]*\]", "", str(exc).removeprefix("values: "))
+            raise InvalidInput(f"at the grid point {at}: {reason}", field="fixed" if body.fixed else "parameters") from None
+
+
+def sweep_grid(entry: CachedModel, body: SweepQuery) -> tuple[list[str], np.ndarray, tuple[int, ...]]:
+    """The grid's (N, P) values, in the order of the parameters (row-major, the first slowest)."""
+    names = list(body.parameters)
+    index = {n: i for i, n in enumerate(entry.names)}
     grids = [np.asarray(body.parameters[n], dtype=float) for n in names]
-    if any(not np.isfinite(g).all() for g in grids):
-        raise InvalidInput("grid values must be finite", field="parameters")
     mesh = np.meshgrid(*grids, indexing="ij")
     shape = mesh[0].shape
     vals = np.tile(entry.basic, (mesh[0].size, 1))
@@ -294,17 +374,10 @@ def sweep(ctx: Context, tenant_id: str, model_id: str, body: SweepQuery, *, sync
           progress: Progress | None = None) -> dict[str, Any]:
     """Frequencies and flutter over a one- or two-parameter grid, vectorized over points."""
     entry = load_reduced(ctx, tenant_id, model_id)
+    if body.flutter is not None:
+        _need_aero(entry)
+    check_sweep(ctx, entry, body, model_id, synchronous=synchronous)
     names, vals, shape = sweep_grid(entry, body)
-    n_pts = vals.shape[0]
-    if synchronous:
-        limit = MAX_SYNC_FLUTTER_POINTS if body.flutter is not None else ctx.settings.max_batch
-        if n_pts > limit:
-            raise PayloadTooLarge(
-                f"{n_pts} sweep points exceed the synchronous limit of {limit}; "
-                f"submit it as a job with POST /v1/models/{model_id}/sweep-jobs",
-                field="parameters",
-                extra={"limit": limit, "job_endpoint": f"/v1/models/{model_id}/sweep-jobs"},
-            )
     out: dict[str, Any] = {"model_id": model_id, "parameters": names, "shape": list(shape), "values": vals.tolist(),
                            "all_parameters": entry.names, "units": _model_units(ctx, tenant_id, model_id, entry)}
     out.update(sweep_points_json(sweep_points(ctx, entry, vals, frequencies=body.frequencies, n_modes=body.n_modes,
@@ -324,10 +397,10 @@ def sweep_points(ctx: Context, entry: CachedModel, vals: np.ndarray, *, frequenc
     """
     out: dict[str, np.ndarray] = {}
     if frequencies:
-        sol = entry.solve(vals)
-        m = sol.omega_a.shape[1] if n_modes is None else min(n_modes, sol.omega_a.shape[1])
-        out["frequency_hz"] = np.asarray(sol.omega_a)[:, :m] / (2 * np.pi)
-        out["flagged"] = np.asarray(sol.flagged)[:, :m]
+        sol = solve_frequencies(entry, vals, "parameters")
+        m = sol["omega_a"].shape[1] if n_modes is None else min(n_modes, sol["omega_a"].shape[1])
+        out["frequency_hz"] = sol["omega_a"][:, :m] / (2 * np.pi)
+        out["flagged"] = sol["flagged"][:, :m]
     if flutter is not None:
         _need_aero(entry)
         out.update(_sweep_flutter(entry, flutter, vals, progress, workers=ctx.settings.sweep_threads or None))
@@ -354,7 +427,7 @@ def _sweep_flutter(entry: CachedModel, fq: FlutterQuery, vals: np.ndarray, progr
     from app.numerics import stability as fl
 
     aero = entry.aero
-    GM, GB, GK = _matrices(entry, vals, fq.damping)
+    GM, GB, GK = _matrices(entry, vals, fq.damping, field="parameters")
     kw = _flight_kwargs(fq.flight)
     n = vals.shape[0]
     q_F = np.full(n, np.nan)
@@ -374,8 +447,8 @@ def _sweep_flutter(entry: CachedModel, fq: FlutterQuery, vals: np.ndarray, progr
                     GM, GB, GK, r.A0, r.A1, r.A2, r.D, r.E, r.R, aero.b, entry.control.actuators, entry.C_s,
                     _sweep_laws(entry, fq.law, vals), M_cb=entry.control_mass_batch(vals), k_range=aero.k_range,
                     q_rtol=fq.q_rtol, workers=workers, **kw)
-        except ValueError as exc:
-            raise InvalidInput(str(exc), field="flutter.flight") from None
+        except (ValueError, ArithmeticError) as exc:
+            raise invalid_numerics(exc, "flutter.flight") from None
         q_F, w_F, q_D = np.asarray(res.q_F), np.asarray(res.omega_F), np.asarray(res.q_D)
         mode = np.asarray(res.mode)
     else:
@@ -444,9 +517,10 @@ def _state_space_loop(entry: CachedModel, body: StateSpaceQuery, vals: np.ndarra
         else:
             A, B, C, D = ctl.closed_loop_system(system, body.dynamic_pressure, body.velocity, entry.control.actuators,
                                                 entry.C_s, _law(entry, body.law, vals[0]), M_cb=entry.control_mass(vals[0]))
-    except ValueError as exc:
-        raise InvalidInput(str(exc), field="law") from None
+    except (ValueError, ArithmeticError) as exc:
+        raise invalid_numerics(exc, "law") from None
     out = {"A": A, "B": B, "C": C, "D": D}
+    _check_finite_system(out, body.dynamic_pressure, body.velocity, entry.aero.b)
     if body.format == "npz":
         buf = io.BytesIO()
         np.savez(buf, **out)
@@ -455,6 +529,17 @@ def _state_space_loop(entry: CachedModel, body: StateSpaceQuery, vals: np.ndarra
             "dynamic_pressure": body.dynamic_pressure, "velocity": body.velocity,
             "inputs": "[delta_c or r (n_c); w_g, w_g', w_g'' per gust column]", "outputs": "sensors",
             **{k: np.ascontiguousarray(v) for k, v in out.items()}}
+
+
+def _check_finite_system(arrays: dict[str, np.ndarray], q: float, V: float, b: float) -> None:
+    """Refuse a flight condition whose Eq. 14 matrices are not finite (e.g. V so small that V/b underflows
+    and q b²/V² overflows), rather than answer with nulls."""
+    bad = [k for k, a in arrays.items() if not np.isfinite(a).all()]
+    if bad:
+        raise InvalidInput(
+            f"dynamic_pressure = {q:g} and velocity = {V:g} with the table's semichord b = {b:g} give non-finite "
+            f"entries in {', '.join(bad)} (q b/V = {q * b / V:g}, V/b = {V / b:g}); use a physical flight condition "
+            "in the table's units", field="velocity")
 
 
 def frequency_response(ctx: Context, tenant_id: str, model_id: str, body: FrequencyResponseQuery) -> dict[str, Any] | bytes:
@@ -480,8 +565,8 @@ def frequency_response(ctx: Context, tenant_id: str, model_id: str, body: Freque
             m = ctl.loop_margins(omega, L)
             margins = {"gain_margin_db": _f(m.gain_margin_db), "phase_margin_deg": _f(m.phase_margin_deg),
                        "phase_crossover_rad_s": _f(m.phase_crossover), "gain_crossover_rad_s": _f(m.gain_crossover)}
-    except ValueError as exc:
-        raise InvalidInput(str(exc), field="law") from None
+    except (ValueError, ArithmeticError) as exc:
+        raise invalid_numerics(exc, "law") from None
     names_y = [s.name or f"y{i + 1}" for i, s in enumerate(_sensor_specs(entry))]
     n_u = H.shape[2]
     names_u = [f"delta_c{i + 1}" for i in range(len(acts))] + [f"gust{(j // 3) + 1}{chr(39) * (j % 3)}"
@@ -518,8 +603,8 @@ def time_response(ctx: Context, tenant_id: str, model_id: str, body: TimeRespons
         else:
             A, B, C, D = ctl.closed_loop_system(system, body.dynamic_pressure, body.velocity, acts, entry.C_s,
                                                 _law(entry, body.law, vals[0]), M_cb=M_c)
-    except ValueError as exc:
-        raise InvalidInput(str(exc), field="law") from None
+    except (ValueError, ArithmeticError) as exc:
+        raise invalid_numerics(exc, "law") from None
     t = np.linspace(0.0, body.t_end, body.n_steps)
     u = np.zeros((t.size, B.shape[1]))
     inp = body.input
