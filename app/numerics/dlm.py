@@ -55,6 +55,8 @@ __all__ = [
     "SYMMETRIES",
     "build_lattice",
     "control_deflection",
+    "modal_gaf",
+    "spline_gaf",
     "normalwash_matrix",
     "pressure_aic",
     "rigid_lift",
@@ -346,6 +348,24 @@ def _check_mach(mach: float) -> float:
     return m
 
 
+def _steady_normalwash(grid: dict, mach: float) -> np.ndarray:
+    from panelaero import VLM
+
+    # VLM.calc_Ajj divides the x coordinates by beta in place: give it a copy.
+    A, _ = VLM.calc_Ajj(aerogrid=copy.deepcopy(grid), Ma=mach)
+    return A
+
+
+def _oscillatory_normalwash(grid: dict, mach: float, k_per_length: float) -> np.ndarray:
+    from panelaero import DLM
+
+    if k_per_length == 0.0:
+        return np.zeros((grid["n"], grid["n"]), dtype=complex)
+    # The kernel's removable singularities raise floating-point warnings by design.
+    with np.errstate(all="ignore"):
+        return DLM.calc_Ajj(aerogrid=copy.deepcopy(grid), Ma=mach, k=float(k_per_length), method="parabolic")
+
+
 def normalwash_matrix(lattice: Lattice, mach: float, k_per_length: float) -> np.ndarray:
     """``A_vlm + A_dlm``: normalwash at the 3/4-chord points per unit ``dcp``.
 
@@ -361,16 +381,9 @@ def normalwash_matrix(lattice: Lattice, mach: float, k_per_length: float) -> np.
     -------
     ndarray complex (n, n)
     """
-    from panelaero import DLM, VLM
-
     mach = _check_mach(mach)
     grid = lattice.aerogrid()
-    # VLM.calc_Ajj divides the x coordinates by beta in place: give it a copy.
-    A, _ = VLM.calc_Ajj(aerogrid=copy.deepcopy(grid), Ma=mach)
-    A = A.astype(complex)
-    if k_per_length != 0.0:
-        with np.errstate(all="ignore"):
-            A += DLM.calc_Ajj(aerogrid=copy.deepcopy(grid), Ma=mach, k=float(k_per_length), method="parabolic")
+    A = _steady_normalwash(grid, mach) + _oscillatory_normalwash(grid, mach, k_per_length)
     if not np.all(np.isfinite(A)):
         raise ValueError("lattice: the normalwash matrix is not finite (boxes overlap or coincide)")
     return A
@@ -420,13 +433,15 @@ def pressure_aic(lattice: Lattice, mach: float, k, b: float, symmetry: str = "no
         full = Lattice(np.concatenate([lattice.corners, lattice.mirrored().corners]),
                        np.concatenate([lattice.panel, lattice.panel]))
         s = 1.0 if symmetry == "symmetric" else -1.0
+    grid = (lattice if symmetry == "none" else full).aerogrid()
+    A0 = _steady_normalwash(grid, mach)
     out = np.empty((kk.size, n, n), dtype=complex)
     for i, ki in enumerate(kk):
-        if symmetry == "none":
-            A = normalwash_matrix(lattice, mach, ki / b)
-        else:
-            Af = normalwash_matrix(full, mach, ki / b)
-            A = Af[:n, :n] + s * Af[:n, n:]
+        A = A0 + _oscillatory_normalwash(grid, mach, ki / b)
+        if not np.all(np.isfinite(A)):
+            raise ValueError("lattice: the normalwash matrix is not finite (boxes overlap or coincide)")
+        if symmetry != "none":
+            A = A[:n, :n] + s * A[:n, n:]
         out[i] = -np.linalg.inv(A)
     return out
 
@@ -461,3 +476,86 @@ def rigid_lift(lattice: Lattice, Qjj: np.ndarray, k, b: float, x_ref: float, box
             out[i, 0, c] = f.sum()
             out[i, 1, c] = -(f * (xk[sel] - x_ref)).sum()
     return out
+
+
+def modal_gaf(lattice: Lattice, Qjj: np.ndarray, k, b: float, z_k, z_j, dzdx_j, *, controls: bool = True) -> np.ndarray:
+    """Generalized aerodynamic forces of the boxes' pressure on given shapes.
+
+    Internal (Eq. 14, aerodynamics on the left-hand side) sign, the sign of
+    the project's GAF tables: with the shapes ``phi`` splined to the boxes
+    (``z_k = G_k phi`` at the 1/4-chord points, ``z_j = G_j phi`` and
+    ``dzdx_j = G_x phi`` at the 3/4-chord points, z up)::
+
+        Q(ik) = (G_k phi)^T S Qjj(ik) (G_x phi + i (k / b) G_j phi)
+
+    with ``S = diag(box areas)``.  This is minus the applied-load (NASTRAN
+    QHH) form, since ``dcp = Qjj w`` with ``w = -(dz/dx + i (k/b) z)`` is the
+    load on the right-hand side.  On the basic modes ``phi_b`` it is the
+    paper's ``Q_bb(ik)`` (Eq. 12 with the physical table never formed).
+
+    Parameters
+    ----------
+    lattice : Lattice
+    Qjj : ndarray complex (n_k, n, n)
+        From :func:`pressure_aic` at the same ``k`` and ``b``.
+    k : array_like (n_k,)
+        Reduced frequencies ``omega b / V``.
+    b : float
+        Reference semichord (length).
+    z_k, z_j, dzdx_j : array_like (n, n_m)
+        The shapes at the boxes (length per unit generalized coordinate,
+        and slope per unit coordinate).
+    controls : bool, optional
+        Append one column per control surface of the lattice: a unit
+        rotation (rad) about its hinge line (``Q_bc``).
+
+    Returns
+    -------
+    ndarray complex (n_k, n_m, n_m + n_c)
+        Units: force / q per unit coordinate (length^2 per length for a
+        translation, length^2 per rad for a rotation).
+    """
+    kk = np.atleast_1d(np.asarray(k, dtype=float))
+    Qjj = np.asarray(Qjj)
+    n = lattice.n
+    if Qjj.shape != (kk.size, n, n):
+        raise ValueError(f"Qjj: need shape ({kk.size}, {n}, {n}), got {Qjj.shape}")
+    Pk, Pj, Px = (np.asarray(a, dtype=float) for a in (z_k, z_j, dzdx_j))
+    if Pk.ndim != 2 or Pk.shape[0] != n or Pj.shape != Pk.shape or Px.shape != Pk.shape:
+        raise ValueError(f"z_k, z_j, dzdx_j: need three ({n}, n_m) arrays of the same shape")
+    n_m = Pk.shape[1]
+    if controls and lattice.controls:
+        cols = [control_deflection(lattice, c) for c in range(len(lattice.controls))]
+        Cj = np.column_stack([c[1] for c in cols])
+        Cx = np.column_stack([c[2] for c in cols])
+        Pj_all, Px_all = np.hstack([Pj, Cj]), np.hstack([Px, Cx])
+    else:
+        Pj_all, Px_all = Pj, Px
+    Fk = (lattice.areas[:, None] * Pk).T  # (n_m, n): virtual work of the box forces
+    out = np.empty((kk.size, n_m, Pj_all.shape[1]), dtype=complex)
+    for i, ki in enumerate(kk):
+        out[i] = Fk @ (Qjj[i] @ (Px_all + 1j * (ki / b) * Pj_all))
+    return out
+
+
+def spline_gaf(lattice: Lattice, Qjj: np.ndarray, k, b: float, spline, phi, *, controls: bool = True) -> np.ndarray:
+    """:func:`modal_gaf` of shapes given on the spline's structural DOFs.
+
+    Parameters
+    ----------
+    spline : app.numerics.splines.SplineMatrices
+        ``G_k, G_j, G_x`` (n_box, n_s).
+    phi : array_like (n_s, n_m)
+        The shapes at the spline's DOFs, e.g. the rows of the basic modes
+        ``phi_b`` (Eq. 10) there; the identity gives the physical-DOF table.
+
+    Returns
+    -------
+    ndarray complex (n_k, n_m, n_m + n_c)
+        ``Q_bb(ik)`` and, per control surface, ``Q_bc(ik)`` in the internal
+        Eq. 14 sign (see :func:`modal_gaf`).
+    """
+    phi = np.asarray(phi, dtype=float)
+    if phi.ndim != 2 or phi.shape[0] != spline.G_k.shape[1]:
+        raise ValueError(f"phi: need ({spline.G_k.shape[1]}, n_m) rows at the spline's DOFs, got {phi.shape}")
+    return modal_gaf(lattice, Qjj, k, b, spline.G_k @ phi, spline.G_j @ phi, spline.G_x @ phi, controls=controls)

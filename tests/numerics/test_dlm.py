@@ -13,6 +13,7 @@ from app.numerics.dlm import (
     Panel,
     build_lattice,
     control_deflection,
+    modal_gaf,
     pressure_aic,
     rigid_lift,
 )
@@ -183,3 +184,94 @@ def test_bad_flow_arguments_are_refused():
         pressure_aic(lat, 0.5, [0.1], 0.5, symmetry="xz")
     with pytest.raises(ValueError, match="y >= 0"):
         pressure_aic(_rect(2.0, 2, 2, y0=-1.0), 0.5, [0.1], 0.5, symmetry="symmetric")
+
+
+# Simcenter Nastran 2412 SOL 145 (PKNL), pyNastran's models/aero/2_mode_flutter/0012_flutter.bdf:
+# a rigid 1 m x 10 m plate (280 kg, CQUAD4 lumped mass at x = 0, 1/3, 2/3, 1 m) on heave (T3)
+# and pitch (R2) springs of 1e5 at the leading-edge root, CAERO1 with 20 x 5 boxes, no symmetry,
+# reference chord 1 m (k = omega b / V with b = 0.5 m), Mach 0.5.  Rows of its flutter summary:
+# (density, velocity, g of mode 1, g of mode 2).
+NASTRAN_LOW_DENSITY = [
+    (1.79037e-02, 152.383, -1.14076e-02, -6.25910e-03),
+    (1.89409e-02, 152.037, -1.20344e-02, -6.60022e-03),
+    (4.03307e-02, 147.514, -2.45757e-02, -1.35164e-02),
+]
+# The f06's bracket of the mode-1 crossing: (density, velocity, g, frequency in Hz).
+NASTRAN_BRACKET = [(0.386688, 148.405, -8.12318e-02, 5.73701), (0.404162, 149.179, 1.03048e-01, 5.89916)]
+
+
+def _nastran_plate():
+    lat = build_lattice([Panel((0.0, 0.0, 0.0), 1.0, (0.0, 10.0, 0.0), 1.0, n_span=20, n_chord=5)])
+    b, mach = 0.5, 0.5
+    k = np.array([0.0, 0.02, 0.04, 0.06, 0.08, 0.1, 0.12, 0.14, 0.17, 0.2, 0.23, 0.26, 0.3, 0.4])
+    Qjj = pressure_aic(lat, mach, k, b)
+    # Rigid plate: z = T3 - x R2 (R2 right-handed about y, nose-up).
+    one = np.ones(lat.n)
+    shapes = [np.column_stack([one, -p[:, 0]]) for p in (lat.doublet_points, lat.downwash_points)]
+    Q = modal_gaf(lat, Qjj, k, b, shapes[0], shapes[1], np.column_stack([0 * one, -one]))
+    x = np.array([0.0, 1 / 3, 2 / 3, 1.0])
+    m = 280.0 * np.array([1 / 6, 1 / 3, 1 / 3, 1 / 6])
+    M = np.array([[m.sum(), -(m * x).sum()], [-(m * x).sum(), (m * x * x).sum()]])
+    return M, np.diag([1e5, 1e5]), k, Q, b
+
+
+def _pk_at(M, K, k, Q, b, rho, V):
+    from app.numerics.stability.pk import pk_locus
+
+    q = 0.5 * rho * V * V
+    loc = pk_locus(M, np.zeros((2, 2)), K, k, Q, b, (q, q * (1 + 1e-12)), V=V, n_points=3)
+    return loc.g[0], loc.freq_hz[0]
+
+
+def test_two_mode_plate_flutter_matches_nastran():
+    from scipy.optimize import brentq
+
+    M, K, k, Q, b = _nastran_plate()
+    # The f06 prints the in-vacuo modes as 2.667 and 10.628 Hz.
+    f0 = np.sqrt(np.linalg.eigvals(np.linalg.solve(M, K)).real) / (2 * np.pi)
+    assert np.allclose(np.sort(f0), [2.667, 10.628], atol=1e-3)
+    for rho, V, g1, g2 in NASTRAN_LOW_DENSITY:
+        g, _ = _pk_at(M, K, k, Q, b, rho, V)
+        assert abs(g[0] - g1) < 1e-4 and abs(g[1] - g2) < 1e-4, (rho, g, g1, g2)
+    # The crossing on the density-velocity path, linear between the bracketing points.
+    (r0, V0, ga, fa), (r1, V1, gb, fb) = NASTRAN_BRACKET
+    t_ref = -ga / (gb - ga)
+    V_ref, f_ref = V0 + t_ref * (V1 - V0), fa + t_ref * (fb - fa)  # about 148.75 m/s, 5.81 Hz
+    path = lambda t: (r0 + t * (r1 - r0), V0 + t * (V1 - V0))  # noqa: E731
+    t_f = brentq(lambda t: _pk_at(M, K, k, Q, b, *path(t))[0][0], 0.0, 1.0, xtol=1e-6)
+    rho_f, V_f = path(t_f)
+    f_f = _pk_at(M, K, k, Q, b, rho_f, V_f)[1][0]
+    assert abs(V_f - V_ref) / V_ref < 0.01
+    assert abs(rho_f - (r0 + t_ref * (r1 - r0))) / rho_f < 0.01
+    assert abs(f_f - f_ref) / f_ref < 0.01
+
+
+def test_flap_column_of_the_midspan_section_approaches_theodorsen():
+    from app.numerics.theodorsen import typical_section_flap_gaf
+
+    n_chord, half, w0, b, a, c = 8, 33.5, 0.25, 0.5, -0.2, 0.5
+    pan = Panel((0.0, 0.0, 0.0), 2 * b, (0.0, half, 0.0), 2 * b,
+                span_divisions=_graded_half_span(half, w0, 1.25), n_chord=n_chord)
+    n = build_lattice([pan]).n
+    # Rear two chordwise boxes over the whole span, hinged at 3/4 chord (c = 0.5 semichords aft of midchord).
+    flap = tuple(i for i in range(n) if i % n_chord >= 6)
+    lat = build_lattice([pan], [ControlSurface("flap", flap, ((1.5 * b, 0.0, 0.0), (1.5 * b, half, 0.0)))])
+    k = np.array([0.05, 0.3, 1.0])
+    Qjj = pressure_aic(lat, 0.0, k, b, symmetry="symmetric")
+    x_ea = b + a * b
+    one, strip = np.ones(n), (np.arange(n) < n_chord).astype(float)
+    # Heave (DOWN) and pitch (nose-up) of the whole wing; virtual work on the root strip only.
+    z_k = np.column_stack([-strip, -(lat.doublet_points[:, 0] - x_ea) * strip])
+    z_j = np.column_stack([-one, -(lat.downwash_points[:, 0] - x_ea)])
+    Q = modal_gaf(lat, Qjj, k, b, z_k, z_j, np.column_stack([0 * one, -one])) / w0
+    T = typical_section_flap_gaf(k, a, c, b)[:, :2, :]
+    err = np.abs(Q - T) / np.abs(T)
+    assert Q.shape == (3, 2, 3)
+    # Heave and pitch columns as in the strip-limit test; the flap's lift within 8 % with
+    # 8 chordwise boxes (its hinge-line pressure singularity converges slowly).
+    assert np.all(err[:, 0, :2] < 0.025), err
+    assert np.all(err[:, 0, 2] < 0.08), err
+    assert np.all(err[:, 1, 2] < 0.2), err
+    # Without the control columns the structural block is unchanged.
+    assert np.allclose(modal_gaf(lat, Qjj, k, b, z_k, z_j, np.column_stack([0 * one, -one]), controls=False) / w0,
+                       Q[:, :, :2])

@@ -146,3 +146,22 @@ def test_bad_spline_grids_are_refused():
         beam_spline(_beam_grids()[[0, 2, 1, 3, 4]], lat)
     with pytest.raises(ValueError, match="at least two"):
         beam_spline(_beam_grids()[:1], lat)
+
+
+def test_modal_gaf_on_splined_modes_is_the_eq12_projection_of_the_physical_table():
+    from app.numerics.aeroelastic import project_gaf
+    from app.numerics.dlm import ControlSurface, pressure_aic, spline_gaf
+
+    pan = Panel((0.0, 0.0, 0.0), 1.2, (0.3, 3.0, 0.0), 0.7, n_span=6, n_chord=4)
+    lat = build_lattice([pan], [ControlSurface("aileron", (3, 7, 11), ((0.9, 0.0, 0.0), (1.1, 1.5, 0.0)))])
+    g = _beam_grids()
+    sp = beam_spline(g, lat)
+    k, b = [0.0, 0.3, 0.9], 0.6
+    Qjj = pressure_aic(lat, 0.4, k, b)
+    Q_phys = spline_gaf(lat, Qjj, k, b, sp, np.eye(sp.G_k.shape[1]))
+    phi = np.random.default_rng(1).standard_normal((sp.G_k.shape[1], 4))
+    Q_b = spline_gaf(lat, Qjj, k, b, sp, phi)
+    assert Q_b.shape == (3, 4, 5) and Q_phys.shape == (3, 15, 16)
+    assert np.allclose(Q_b, project_gaf(phi, Q_phys, 15), rtol=1e-10, atol=1e-12 * np.abs(Q_b).max())
+    with pytest.raises(ValueError, match="phi"):
+        spline_gaf(lat, Qjj, k, b, sp, phi[:-1])
