@@ -12,6 +12,7 @@ from sqlalchemy import text
 
 from app import __version__
 from app.api import aero as aero_api
+from app.api import aero_geometry as aero_geometry_api
 from app.api import models as models_api
 from app.api import pages as pages_api
 from app.api import problems
@@ -88,6 +89,7 @@ def create_app(settings: Settings | None = None, ctx: Context | None = None) -> 
         configure_logging()
     app.include_router(structures_api.router)
     app.include_router(aero_api.router)
+    app.include_router(aero_geometry_api.router)
     app.include_router(models_api.router)
     app.include_router(models_api.jobs_router)
     app.include_router(stability_api.router)

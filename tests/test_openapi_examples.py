@@ -228,7 +228,13 @@ def test_examples_are_accepted_and_match_the_service(client, ctx, tenant) -> Non
     Q_c = wing_control_gaf(wing, aero["k"])
     ae_c, _ = store_aero(ctx, tid, **{**aero, "Q": np.concatenate([aero["Q"], Q_c], axis=2), "n_control": 1,
                                       "name": "example: strip theory with a trailing-edge flap"})
-    real_ids = {ox.STRUCTURE_ID: st.id, ox.AERO_ID: ae.id, ox.CONTROL_AERO_ID: ae_c.id}
+    # The same structure with grid coordinates on the elastic axis, for the aero geometry.
+    grids = np.arange(100, 100 + wing.y.size)
+    xyz = np.column_stack([np.zeros(wing.y.size), wing.y, np.zeros(wing.y.size)])
+    st_geo = store_structure(ctx, tid, wing.K, wing.M, labels=np.asarray(wing.dof_labels), coordinates=(grids, xyz),
+                             units=ox.UNITS, name="wing + tip store with coordinates").row
+    real_ids = {ox.STRUCTURE_ID: st.id, ox.AERO_ID: ae.id, ox.CONTROL_AERO_ID: ae_c.id,
+                ox.GEOMETRY_STRUCTURE_ID: st_geo.id}
 
     def sub(obj: Any) -> Any:
         text = json.dumps(obj)

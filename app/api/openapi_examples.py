@@ -56,6 +56,8 @@ SWEEP_JOB_ID = "job_9bdd3d235f7f424fb5e69227f47708d1"
 VALIDATION_JOB_ID = "job_4b1a150d7cb1497494d65b2b9681ffa8"
 CONTROL_AERO_ID = "ae_4f0b2d6c8e1a4b7d9c3e5f7a1b2c3d4e"
 CONTROL_MODEL_ID = "md_397247d72b18495d8eddc32fd1f6c39c"
+GEOMETRY_STRUCTURE_ID = "st_0c5e7a9b1d3f4e6a8b0c2d4e6f8a0b1c"
+GEOMETRY_ID = "ag_5d7f9b1c3e5a4c6e8a0b2d4f6a8c0e2b"
 EXAMPLE_IDS = {
     "structure": STRUCTURE_ID,
     "aero": AERO_ID,
@@ -67,6 +69,8 @@ EXAMPLE_IDS = {
     "validation_job": VALIDATION_JOB_ID,
     "control_aero": CONTROL_AERO_ID,
     "control_model": CONTROL_MODEL_ID,
+    "geometry_structure": GEOMETRY_STRUCTURE_ID,
+    "aero_geometry": GEOMETRY_ID,
 }
 """Every identifier the examples use, by what it names (tests substitute real ones)."""
 
@@ -77,6 +81,7 @@ PATH_PARAMETERS = {
     "basis_id": MODAL_BASIS_ID,
     "model_id": MODEL_ID,
     "job_id": SWEEP_JOB_ID,
+    "geometry_id": GEOMETRY_ID,
 }
 """Example value of each path parameter (a sweep job, so that ``/download`` works too)."""
 
@@ -87,6 +92,7 @@ _NOT_FOUND = {
     "basis_id": ("modal_basis_id", "modal basis {} not found"),
     "model_id": ("model_id", "model {} not found"),
     "job_id": ("job_id", "job {} not found"),
+    "geometry_id": ("geometry_id", "aero geometry {} not found"),
 }
 """Path parameter → (field, detail) of the service's 404."""
 
@@ -449,6 +455,39 @@ _AERO = {
     "created_at": CREATED,
 }
 
+_GEOMETRY_SPEC = {
+    "name": "wing DLM 12 x 6",
+    "structure_id": GEOMETRY_STRUCTURE_ID,
+    "panels": [{"p1": [-0.12, 0.0, 0.0], "chord_root": 0.3, "p4": [-0.12, 1.2, 0.0], "chord_tip": 0.3,
+                "n_span": 12, "n_chord": 6}],
+    "controls": [{"name": "flap", "panel": 0, "span_boxes": [6, 12], "chord_boxes": [5, 6],
+                  "hinge": [[0.13, 0.6, 0.0], [0.13, 1.2, 0.0]]}],
+    "mach": 0.0,
+    "k": [0.0, 0.02, 0.05, 0.1, 0.15, 0.2, 0.3, 0.4, 0.5, 0.6, 0.8, 1.0, 1.2, 1.5],
+    "semichord": 0.15,
+    "symmetry": "symmetric",
+    "spline": {"kind": "beam", "grids": list(range(100, 125)), "signs": {"3": -1, "4": -1}},
+}
+
+_GEOMETRY = {
+    "id": GEOMETRY_ID,
+    "name": "wing DLM 12 x 6",
+    "structure_id": GEOMETRY_STRUCTURE_ID,
+    "mach": 0.0,
+    "semichord": 0.15,
+    "k": [0.0, 0.02, 0.05, 0.1],
+    "symmetry": "symmetric",
+    "n_boxes": 72,
+    "n_control": 1,
+    "controls": ["flap"],
+    "spline": {"kind": "beam", "grids": [100, 101, 102, 103], "signs": {"3": -1, "4": -1}},
+    "dofs": [0, 1, 2, 3],
+    "panels": _GEOMETRY_SPEC["panels"],
+    "aics_cached": False,
+    "sha256": "9f1c3a5e7b9d1f3a5c7e9b1d3f5a7c9e1b3d5f7a9c1e3b5d7f9a1c3e5b7d9f1a",
+    "created_at": CREATED,
+}
+
 _MODAL_BASIS = {
     "id": MODAL_BASIS_ID,
     "name": "wing FM modes at the spring ends and the tip",
@@ -535,6 +574,16 @@ EXAMPLES: dict[tuple[str, str], OperationExamples] = {
         extra={200: ("Identical table was already stored: the existing dataset.", {**_AERO, "deduplicated": True})},
         invalid=("semichord", "reference semichord b must be > 0"),
     ),
+    ("POST", "/v1/aero-geometry"): OperationExamples(
+        request=_named(wing_dlm=("The bundled wing on a 12 x 6 doublet lattice with an outboard flap, beam spline "
+                                 "on the elastic-axis grids (plunge and slope positive down)", _GEOMETRY_SPEC)),
+        success={"application/json": _created(_GEOMETRY)},
+        extra={200: ("The same geometry was already stored: the existing dataset.", {**_GEOMETRY, "deduplicated": True})},
+        invalid=("mach", "the doublet lattice is subsonic: need 0 <= Mach < 1, got 1.2"),
+        errors={413: ("More boxes than one geometry may have.", "2400 boxes exceed the limit of 2000 boxes per geometry",
+                      "panels")},
+    ),
+    ("GET", "/v1/aero-geometry/{geometry_id}"): OperationExamples(success={"application/json": _GEOMETRY}),
     ("GET", "/v1/aero"): OperationExamples(success={"application/json": _page([_AERO])},
                                            invalid=("limit", "limit: Input should be less than or equal to 500")),
     ("GET", "/v1/aero/{aero_id}"): OperationExamples(success={"application/json": _AERO}),

@@ -26,6 +26,8 @@ def upload_structure(
     mass: Annotated[UploadFile, File(description="Mass matrix M (sparse, symmetric).")],
     stiffness: Annotated[UploadFile, File(description="Stiffness matrix K (sparse, symmetric).")],
     labels: Annotated[UploadFile | None, File(description="DOF labels: JSON [[grid, comp], ...] or CSV.")] = None,
+    coordinates: Annotated[UploadFile | None, File(description="Grid coordinates (needs labels): JSON [[grid, x, y, z], ...] "
+                                                                "or CSV grid,x,y,z, in the structure's length unit.")] = None,
     units: Annotated[str | None, Form(description='Units metadata, JSON, e.g. {"length":"m","mass":"kg"}.')] = None,
     name: Annotated[str | None, Form(max_length=200)] = None,
     format: Annotated[str | None, Form(description=f"File format override: {FORMATS}.")] = None,
@@ -44,7 +46,11 @@ def upload_structure(
         if len(raw) > 64 * 1024 * 1024:
             raise InvalidInput("labels file too large", field="labels")
         label_arr = svc.parse_labels(raw, K.shape[0])
-    res = svc.store_structure(ctx, principal.tenant_id, K, M, labels=label_arr, units=unit_map, name=name)
+    coords = None
+    if coordinates is not None and coordinates.filename:
+        coords = svc.parse_coordinates(coordinates.file.read(64 * 1024 * 1024 + 1), label_arr)
+    res = svc.store_structure(ctx, principal.tenant_id, K, M, labels=label_arr, coordinates=coords, units=unit_map,
+                              name=name)
     if not res.created:
         response.status_code = 200
     return svc.structure_out(res.row, res.created)

@@ -276,12 +276,10 @@ def build_lattice(panels, controls=()) -> Lattice:
             raise ValueError(f"{name}: zero span (p1 and p4 coincide in the yz plane)")
         if p4[1] - p1[1] < 0.0:
             raise ValueError(f"{name}: p4 must be outboard of p1 (y increasing), so that the normal is +z")
-        s, c = pan.divisions()
         try:
-            _fractions(None, s.size - 1, f"{name}.span")
-            _fractions(None, c.size - 1, f"{name}.chord")
+            s, c = pan.divisions()
         except ValueError as exc:
-            raise ValueError(str(exc)) from None
+            raise ValueError(f"{name}.{exc}") from None
         le = p1[None, :] + s[:, None] * (p4 - p1)[None, :]
         ch = cr + s * (ct - cr)
         # Node (i, j): span station i, chord fraction j.

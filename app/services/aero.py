@@ -141,36 +141,33 @@ def store_aero(
     sha, size = ctx.blobs.put_arrays({"k": k, "Q": Qi})
     declared = {"mach": float(mach), "b": float(semichord), "basis": basis, "convention": convention,
                 "n_control": n_control, "n_gust": n_gust, "dofs": dofs}
+    return store_dataset_row(
+        ctx, tenant_id, sha, size, declared, prefix="ae", name=name, mach=float(mach), semichord=float(semichord),
+        basis=basis, convention=convention, n_k=int(n_k), n_rows=int(n_rows), n_cols=int(n_cols),
+        n_control=int(n_control), n_gust=int(n_gust), k_values=k.tolist(),
+        dofs=[int(d) for d in dofs] if dofs is not None else None, units=units or {}, meta=meta or {},
+    )
+
+
+def store_dataset_row(ctx: Context, tenant_id: str, sha: str, size: int, declared: dict[str, Any], *, prefix: str,
+                      **columns: Any) -> tuple[AeroDataset, bool]:
+    """One ``aero_datasets`` row per tenant for blob ``sha`` and the declared settings (True if new)."""
     digest = hashlib.sha256((sha + json.dumps(declared, sort_keys=True)).encode()).hexdigest()
     with ctx.db.session() as s:
         existing = s.scalar(select(AeroDataset).where(AeroDataset.tenant_id == tenant_id, AeroDataset.digest == digest))
         if existing is not None:
             return existing, False
-        if s.get(Blob, sha) is None:
-            s.add(Blob(sha256=sha, size_bytes=size, media_type="application/x-npz"))
-            s.flush()
-        row = AeroDataset(
-            id=new_id("ae"),
-            tenant_id=tenant_id,
-            name=name,
-            digest=digest,
-            sha256=sha,
-            mach=float(mach),
-            semichord=float(semichord),
-            basis=basis,
-            convention=convention,
-            n_k=int(n_k),
-            n_rows=int(n_rows),
-            n_cols=int(n_cols),
-            n_control=int(n_control),
-            n_gust=int(n_gust),
-            k_values=k.tolist(),
-            dofs=[int(d) for d in dofs] if dofs is not None else None,
-            units=units or {},
-            meta=meta or {},
-        )
+        register_blob(s, sha, size)
+        row = AeroDataset(id=new_id(prefix), tenant_id=tenant_id, digest=digest, sha256=sha, **columns)
         s.add(row)
     return row, True
+
+
+def register_blob(s, sha: str, size: int) -> None:  # noqa: ANN001
+    """Record a stored blob in the ``blobs`` table once."""
+    if s.get(Blob, sha) is None:
+        s.add(Blob(sha256=sha, size_bytes=size, media_type="application/x-npz"))
+        s.flush()
 
 
 def get_aero(ctx: Context, tenant_id: str, aero_id: str, field: str = "aero_id") -> AeroDataset:

@@ -163,6 +163,10 @@ def check_aero(ctx: Context, tenant_id: str, defn: ModelCreate, n_dof: int, *, m
         if row.n_rows != defn.n_modes:
             raise InvalidInput(f"the table has {row.n_rows} modal rows but the model keeps n_modes = {defn.n_modes}",
                                field="aero.dataset_id")
+    elif row.basis == "geometry":
+        from app.services.aero_geometry import check_geometry_model
+
+        check_geometry_model(row, defn.structure_id)
     elif row.basis != "physical":
         raise InvalidInput(
             "a modal-basis table is in the coordinates of the modal basis it was computed on; "
@@ -397,11 +401,16 @@ def _build_aero(ctx: Context, defn: ModelCreate, reduced, rd: ResolvedDefinition
     from app.services.aero import get_aero, load_aero_arrays
 
     row = get_aero(ctx, defn_tenant(ctx, defn), defn.aero.dataset_id, field="aero.dataset_id")
-    k, Q = load_aero_arrays(ctx, row)
     t0 = time.perf_counter()
-    if row.basis == "modal":
+    if row.basis == "geometry":
+        from app.services.aero_geometry import geometry_gaf
+
+        k, Q_b = geometry_gaf(ctx, row, np.asarray(reduced.phi_b)[np.asarray(row.dofs, dtype=int)])
+    elif row.basis == "modal":
+        k, Q = load_aero_arrays(ctx, row)
         Q_b = project_gaf(np.asarray(reduced.chi_b), Q, row.n_rows)                # Eq. 12
     else:
+        k, Q = load_aero_arrays(ctx, row)
         Q_b = project_gaf(np.asarray(reduced.phi_b)[np.asarray(row.dofs, dtype=int)], Q, row.n_rows)
     basic_aero = fit_basic_aero(
         k, Q_b, b=row.semichord, mach=row.mach, omega_b=np.asarray(reduced.omega_b), zeta=np.asarray(reduced.zeta),

@@ -96,6 +96,20 @@ def parse_labels(raw: bytes, n: int) -> np.ndarray:
     return arr
 
 
+def parse_coordinates(raw: bytes, labels: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """Grid coordinates of an upload: (grid ids, xyz); they go with the DOF labels."""
+    from app.formats.geometry import read_coordinates
+
+    if len(raw) > 64 * 1024 * 1024:
+        raise InvalidInput("coordinates file too large", field="coordinates")
+    if labels is None:
+        raise InvalidInput("coordinates refer to the grids of the DOF labels: upload 'labels' too", field="coordinates")
+    try:
+        return read_coordinates(raw, max_rows=max(labels.shape[0], 1) + 1000)
+    except FormatError as exc:
+        raise InvalidInput(exc.detail, field=exc.field) from None
+
+
 def parse_units(raw: str | None) -> dict[str, str]:
     if raw is None or raw == "":
         return {}
@@ -129,11 +143,16 @@ def store_structure(
     M: sp.csr_matrix,
     *,
     labels: np.ndarray | None = None,
+    coordinates: tuple[np.ndarray, np.ndarray] | None = None,
     units: dict[str, str] | None = None,
     name: str | None = None,
     meta: dict[str, Any] | None = None,
 ) -> StructureResult:
-    """Validate and store a structure; identical content is stored once per tenant."""
+    """Validate and store a structure; identical content is stored once per tenant.
+
+    Grid ``coordinates`` (ids, xyz) are kept in the labels' blob, so they are
+    part of the structure's identity.
+    """
     K = check_matrix(K, "stiffness")
     M = check_matrix(M, "mass")
     n = K.shape[0]
@@ -153,7 +172,14 @@ def store_structure(
     m_sha, m_size = ctx.blobs.put_arrays(sparse_to_arrays(M))
     l_sha = l_size = None
     if labels is not None:
-        l_sha, l_size = ctx.blobs.put_arrays({"labels": np.asarray(labels, dtype=np.int64)})
+        label_arrays = {"labels": np.asarray(labels, dtype=np.int64)}
+        if coordinates is not None:
+            label_arrays.update(grid_ids=np.asarray(coordinates[0], dtype=np.int64),
+                                grid_xyz=np.asarray(coordinates[1], dtype=float))
+            meta = {**(meta or {}), "n_grids_with_coordinates": int(len(coordinates[0]))}
+        l_sha, l_size = ctx.blobs.put_arrays(label_arrays)
+    elif coordinates is not None:
+        raise InvalidInput("coordinates refer to the grids of the DOF labels: upload 'labels' too", field="coordinates")
     digest = hashlib.sha256(f"{m_sha}:{k_sha}:{l_sha or ''}".encode()).hexdigest()
     with ctx.db.session() as s:
         existing = s.scalar(select(Structure).where(Structure.tenant_id == tenant_id, Structure.sha256 == digest))

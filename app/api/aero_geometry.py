@@ -1,0 +1,34 @@
+"""/v1/aero-geometry: lifting-surface geometry datasets (doublet-lattice GAFs computed at build)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter, Depends, Response
+
+from app.api.deps import get_ctx, get_principal
+from app.schemas.aero_geometry import AeroGeometryCreate
+from app.services import aero_geometry as svc
+from app.services.context import Context
+from app.services.tenants import Principal
+
+router = APIRouter(prefix="/v1", tags=["aero"])
+
+
+@router.post("/aero-geometry", status_code=201, summary="Upload lifting-surface panels, flow and spline (DLM at build)")
+def create_geometry(
+    spec: AeroGeometryCreate,
+    response: Response,
+    principal: Principal = Depends(get_principal),
+    ctx: Context = Depends(get_ctx),
+) -> dict[str, Any]:
+    row, created = svc.store_geometry(ctx, principal.tenant_id, spec)
+    if not created:
+        response.status_code = 200
+    return svc.geometry_out(row, created)
+
+
+@router.get("/aero-geometry/{geometry_id}", summary="Show an aero geometry dataset")
+def get_geometry(geometry_id: str, principal: Principal = Depends(get_principal),
+                 ctx: Context = Depends(get_ctx)) -> dict[str, Any]:
+    return svc.geometry_out(svc.get_geometry(ctx, principal.tenant_id, geometry_id))

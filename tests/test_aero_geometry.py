@@ -1,0 +1,225 @@
+"""Aero geometry datasets over HTTP: doublet-lattice GAFs computed at build from panels and a spline."""
+
+from __future__ import annotations
+
+import copy
+import json
+
+import numpy as np
+import pytest
+import scipy.linalg as sla
+
+from app.examples.bundled import example_definition, example_wing
+from app.examples.wing_aero import default_k_table, reference_semichord
+from tests.helpers import is_problem, npz_bytes
+from worker.loop import run_once
+
+FLIGHT = {"condition": "matched", "density": 1.225, "V_range": [1.0, 200.0]}
+# Roger's three lag roots with Karpel's physical weighting at a design point near flutter
+# (q about 6 kPa, V about 99 m/s): with the example's normalized weighting the fit of the
+# doublet-lattice table misses the state-space flutter point by about 8 %.
+DLM_RFA = {"method": "roger", "lag_roots": [-0.02, -0.1, -0.5], "weighting": "physical",
+           "design_dynamic_pressure": 6000.0, "design_velocity": 99.0}
+
+
+def _nastran_wing():
+    """The example wing with its DOFs in NASTRAN signs (T3 up, R1, R2 right-handed) and grid coordinates."""
+    wing = example_wing()
+    D = np.diag(np.asarray(wing.dof_signs, dtype=float))
+    K, M = (D @ wing.K.toarray() @ D), (D @ wing.M.toarray() @ D)
+    grids = [100 + i for i in range(wing.y.size)]  # node i on the elastic axis (x = 0) at y_i
+    coords = [[g, 0.0, float(y), 0.0] for g, y in zip(grids, wing.y)]
+    return wing, K, M, grids, coords
+
+
+def _upload(client, K, M, labels, coords):  # noqa: ANN001, ANN202
+    files = {"mass": ("M.npz", npz_bytes(M)), "stiffness": ("K.npz", npz_bytes(K)),
+             "labels": ("labels.json", json.dumps(labels))}
+    if coords is not None:
+        files["coordinates"] = ("coords.json", coords if isinstance(coords, str) else json.dumps(coords))
+    return client.post("/v1/structures", files=files, data={"units": json.dumps({"length": "m", "mass": "kg"})})
+
+
+def _geometry(wing, structure_id, grids, n_span, n_chord, **extra):  # noqa: ANN001, ANN003, ANN202
+    b, a, L = float(wing.b[0]), float(wing.a[0]), float(wing.y[-1])
+    x_le = -(1.0 + a) * b  # elastic axis at x = 0, a b aft of midchord
+    spec = {
+        "name": f"wing DLM {n_span}x{n_chord}",
+        "structure_id": structure_id,
+        "panels": [{"p1": [x_le, 0.0, 0.0], "chord_root": 2 * b, "p4": [x_le, L, 0.0], "chord_tip": 2 * b,
+                    "n_span": n_span, "n_chord": n_chord}],
+        "mach": 0.0,
+        "k": default_k_table().tolist(),
+        "semichord": float(reference_semichord(wing)),
+        "symmetry": "symmetric",  # the wind-tunnel wall at the root is a reflection plane
+        "spline": {"kind": "beam", "grids": grids},
+    }
+    spec.update(extra)
+    return spec
+
+
+@pytest.fixture
+def wing_upload(client):  # noqa: ANN001, ANN201
+    wing, K, M, grids, coords = _nastran_wing()
+    labels = [list(map(int, x)) for x in wing.dof_labels]
+    r = _upload(client, K, M, labels, coords)
+    assert r.status_code == 201, r.text
+    assert r.json()["meta"]["n_grids_with_coordinates"] == len(grids)
+    return wing, K, M, grids, r.json()["id"]
+
+
+def _direct_pk(wing, K, M, grids, n_span, n_chord, n_modes=16, zeta=0.01):  # noqa: ANN001, ANN202
+    """Reference: the same DLM and spline on the full-order structure's modes, p-k on the table."""
+    from app.numerics.dlm import Panel, build_lattice, pressure_aic, spline_gaf
+    from app.numerics.splines import beam_spline
+    from app.numerics.stability.pk_search import pk_flutter
+
+    lam, phi = sla.eigh(K, M, subset_by_index=[0, n_modes - 1])
+    omega = np.sqrt(lam)
+    b, a, L = float(wing.b[0]), float(wing.a[0]), float(wing.y[-1])
+    x_le = -(1.0 + a) * b
+    lat = build_lattice([Panel((x_le, 0.0, 0.0), 2 * b, (x_le, L, 0.0), 2 * b, n_span=n_span, n_chord=n_chord)])
+    xyz = np.column_stack([np.zeros(wing.y.size), wing.y, np.zeros(wing.y.size)])
+    sp = beam_spline(xyz, lat)
+    # Spline columns (T3, R1, R2) per grid; the clamped root grid carries none of them.
+    index = {tuple(map(int, lab)): i for i, lab in enumerate(wing.dof_labels)}
+    rows = np.zeros((3 * len(grids), n_modes))
+    for j, g in enumerate(grids):
+        for m, c in enumerate((3, 4, 5)):
+            if (g, c) in index:
+                rows[3 * j + m] = phi[index[(g, c)]]
+    k = default_k_table()
+    bref = float(reference_semichord(wing))
+    Q = spline_gaf(lat, pressure_aic(lat, 0.0, k, bref, symmetry="symmetric"), k, bref, sp, rows)
+    res = pk_flutter(np.eye(n_modes), np.diag(2 * zeta * omega), np.diag(omega**2), k, Q, bref,
+                     V_range=FLIGHT["V_range"], condition="matched", rho=FLIGHT["density"], n_points=81)
+    return res.flutter
+
+
+@pytest.mark.parametrize("n_span, n_chord", [(8, 4), (16, 8)])
+def test_wing_on_dlm_geometry_builds_and_flutters_like_the_direct_reference(client, ctx, wing_upload, n_span, n_chord):
+    wing, K, M, grids, sid = wing_upload
+    r = client.post("/v1/aero-geometry", json=_geometry(wing, sid, grids, n_span, n_chord))
+    assert r.status_code == 201, r.text
+    geo = r.json()
+    assert geo["n_boxes"] == n_span * n_chord and not geo["aics_cached"]
+    # The same geometry again is the same dataset.
+    again = client.post("/v1/aero-geometry", json=_geometry(wing, sid, grids, n_span, n_chord))
+    assert again.status_code == 200 and again.json()["id"] == geo["id"]
+
+    defn = example_definition(sid, wing, geo["id"])
+    defn["aero"]["rfa"] = DLM_RFA
+    m = client.post("/v1/models", json=defn)
+    assert m.status_code == 202, m.text
+    assert run_once(ctx) == "succeeded"
+    mid = m.json()["id"]
+    model = client.get(f"/v1/models/{mid}").json()
+    assert model["status"] == "ready", model
+    assert client.get(f"/v1/aero-geometry/{geo['id']}").json()["aics_cached"]
+
+    out = {}
+    for method in ("state_space", "pk"):
+        rr = client.post(f"/v1/models/{mid}/flutter", json={"variation": {}, "flight": FLIGHT, "method": method})
+        assert rr.status_code == 200, rr.text
+        out[method] = rr.json()["flutter"]
+        assert out[method] is not None, rr.json()
+    ref = _direct_pk(wing, K, M, grids, n_span, n_chord)
+    pk, ss = out["pk"], out["state_space"]
+    print(f"\nDLM {n_span}x{n_chord}: direct p-k q_F = {ref.q:.1f} Pa, f_F = {ref.freq_hz:.3f} Hz; "
+          f"FM p-k {pk['dynamic_pressure']:.1f} Pa {pk['frequency_hz']:.3f} Hz; "
+          f"FM state space {ss['dynamic_pressure']:.1f} Pa {ss['frequency_hz']:.3f} Hz")
+    # FM basis (14 modes incl. the fictitious-mass modes) with tabulated DLM GAFs against the direct
+    # 16-mode p-k on the same DLM: 0.5 % in q and frequency.
+    assert abs(pk["dynamic_pressure"] / ref.q - 1) < 0.005
+    assert abs(pk["frequency_hz"] / ref.freq_hz - 1) < 0.005
+    # State space with the Roger fit against p-k: 1 % in q, 0.5 % in frequency.
+    assert abs(ss["dynamic_pressure"] / pk["dynamic_pressure"] - 1) < 0.01
+    assert abs(ss["frequency_hz"] / pk["frequency_hz"] - 1) < 0.005
+
+
+def test_second_model_on_a_geometry_reuses_its_aics(client, ctx, wing_upload, monkeypatch):  # noqa: ANN001
+    import app.numerics.dlm as dlm
+
+    wing, _K, _M, grids, sid = wing_upload
+    gid = client.post("/v1/aero-geometry", json=_geometry(wing, sid, grids, 6, 3)).json()["id"]
+    calls = []
+    real = dlm.pressure_aic
+    monkeypatch.setattr(dlm, "pressure_aic", lambda *a, **kw: calls.append(1) or real(*a, **kw))
+    d1 = example_definition(sid, wing, gid)
+    d2 = copy.deepcopy(d1)
+    d2["damping"] = 0.02
+    for d in (d1, d2):
+        assert client.post("/v1/models", json=d).status_code == 202
+        assert run_once(ctx) == "succeeded"
+    assert len(calls) == 1
+
+
+def test_bad_geometry_uploads_name_the_field_and_store_nothing(client, ctx, wing_upload):  # noqa: ANN001
+    wing, K, M, grids, sid = wing_upload
+    base = _geometry(wing, sid, grids, 4, 2)
+
+    def bad(mutate, field, status=422):  # noqa: ANN001
+        spec = copy.deepcopy(base)
+        mutate(spec)
+        is_problem(client.post("/v1/aero-geometry", json=spec), status, field)
+
+    bad(lambda s: s["panels"][0].update(chord_root=0.0), "panels[0].chord_root")
+    bad(lambda s: s["panels"][0].update(p4=s["panels"][0]["p1"]), "panels[0]")
+    bad(lambda s: s["panels"][0].update(p4=[0.0, -1.0, 0.0]), "panels[0]")
+    bad(lambda s: s["panels"][0].update(n_span=500), "panels[0].n_span")
+    bad(lambda s: s["panels"][0].update(span_divisions=[0.0, 0.7, 0.3, 1.0]), "panels[0].span_divisions")
+    bad(lambda s: s["panels"].extend([copy.deepcopy(s["panels"][0]) | {"n_span": 200, "n_chord": 20}]), "panels", 413)
+    bad(lambda s: s.update(k=[0.0, 0.5, 0.3]), "k")
+    bad(lambda s: s.update(mach=1.0), "mach")
+    bad(lambda s: s.update(semichord=0.0), "semichord")
+    bad(lambda s: s["panels"][0].update(p1=[-0.12, -0.5, 0.0]), "symmetry")
+    bad(lambda s: s["spline"].update(grids=grids + [999]), "spline.grids")
+    bad(lambda s: s["spline"].update(grids=grids[:3] + grids[5:4:-1] + grids[3:5]), "spline.grids")
+    bad(lambda s: s["spline"].update(kind="surface"), "spline.grids")  # grids on one line: collinear
+    bad(lambda s: s.update(controls=[{"name": "f", "panel": 1, "span_boxes": [0, 1], "chord_boxes": [1, 2],
+                                      "hinge": [[0, 0, 0], [0, 1, 0]]}]), "controls[0].panel")
+    bad(lambda s: s.update(controls=[{"name": "f", "panel": 0, "span_boxes": [0, 9], "chord_boxes": [1, 2],
+                                      "hinge": [[0, 0, 0], [0, 1, 0]]}]), "controls[0].span_boxes")
+    bad(lambda s: s.update(structure_id="st_missing"), "structure_id", 404)
+    # A structure without coordinates cannot carry a spline.
+    plain = _upload(client, K * 2, M, [list(map(int, x)) for x in wing.dof_labels], None).json()["id"]
+    bad(lambda s: s.update(structure_id=plain), "structure_id")
+    from app.db.models import AeroDataset
+
+    with ctx.db.session() as s:
+        assert s.query(AeroDataset).count() == 0
+
+
+def test_bad_coordinates_and_models_on_the_wrong_structure(client, ctx, wing_upload):  # noqa: ANN001
+    wing, K, M, grids, sid = wing_upload
+    labels = [list(map(int, x)) for x in wing.dof_labels]
+    is_problem(_upload(client, K, M, labels, "[[100, 0, 0]]"), 422, "coordinates[0]")
+    is_problem(_upload(client, K, M, labels, "[[100, 0, 0, 0], [100, 0, 1, 0]]"), 422, "coordinates")
+    is_problem(_upload(client, K, M, labels, "[[100.5, 0, 0, 0]]"), 422, "coordinates[0]")
+    is_problem(_upload(client, K, M, labels, "[[100, 0, NaN, 0]]"), 422, "coordinates")
+    gid = client.post("/v1/aero-geometry", json=_geometry(wing, sid, grids, 4, 2)).json()["id"]
+    other = _upload(client, K * 1.5, M, labels, [[g, 0.0, float(y), 0.0] for g, y in zip(grids, wing.y)]).json()["id"]
+    is_problem(client.post("/v1/models", json=example_definition(other, wing, gid)), 422, "aero.dataset_id")
+
+
+def test_structure_in_its_own_dof_signs_flutters_the_same_with_spline_signs(client, ctx):  # noqa: ANN001
+    # The bundled wing as stored by the example: plunge positive DOWN (component 3 = -T3) and the
+    # bending slope dw/dy (component 4 = -R1); the spline's signs undo that.
+    wing, K, M, grids, coords = _nastran_wing()
+    labels = [list(map(int, x)) for x in wing.dof_labels]
+    sid = _upload(client, wing.K.toarray(), wing.M.toarray(), labels, coords).json()["id"]
+    spec = _geometry(wing, sid, grids, 8, 4)
+    spec["spline"]["signs"] = {"3": -1, "4": -1}
+    r = client.post("/v1/aero-geometry", json=spec)
+    assert r.status_code == 201, r.text
+    defn = example_definition(sid, wing, r.json()["id"])
+    defn["aero"]["rfa"] = DLM_RFA
+    assert client.post("/v1/models", json=defn).status_code == 202
+    assert run_once(ctx) == "succeeded"
+    mid = client.get("/v1/models").json()["items"][0]["id"]
+    pk = client.post(f"/v1/models/{mid}/flutter", json={"flight": FLIGHT, "method": "pk"}).json()["flutter"]
+    ref = _direct_pk(wing, K, M, grids, 8, 4)
+    assert abs(pk["dynamic_pressure"] / ref.q - 1) < 0.005
+    assert abs(pk["frequency_hz"] / ref.freq_hz - 1) < 0.005
+    spec["spline"]["signs"] = {"6": -1}
+    is_problem(client.post("/v1/aero-geometry", json=spec), 422, "spline.signs")
