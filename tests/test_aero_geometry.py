@@ -223,3 +223,39 @@ def test_structure_in_its_own_dof_signs_flutters_the_same_with_spline_signs(clie
     assert abs(pk["frequency_hz"] / ref.freq_hz - 1) < 0.005
     spec["spline"]["signs"] = {"6": -1}
     is_problem(client.post("/v1/aero-geometry", json=spec), 422, "spline.signs")
+
+
+def test_control_surface_of_the_geometry_feeds_a_closed_loop_model(client, ctx, wing_upload):  # noqa: ANN001
+    from app.api.openapi_examples import ACTUATOR_THIRD_ORDER
+
+    wing, _K, _M, grids, sid = wing_upload
+    b, a, L = float(wing.b[0]), float(wing.a[0]), float(wing.y[-1])
+    x_hinge = -(1.0 + a) * b + 0.75 * 2 * b  # rear chordwise box of four
+    flap = {"name": "flap", "panel": 0, "span_boxes": [4, 8], "chord_boxes": [3, 4],
+            "hinge": [[x_hinge, L / 2, 0.0], [x_hinge, L, 0.0]]}
+    r = client.post("/v1/aero-geometry", json=_geometry(wing, sid, grids, 8, 4, controls=[flap]))
+    assert r.status_code == 201, r.text
+    assert r.json()["n_control"] == 1 and r.json()["controls"] == ["flap"]
+    defn = example_definition(sid, wing, r.json()["id"])
+    defn["aero"]["rfa"] = DLM_RFA
+    defn["control"] = {"surfaces": [None], "actuators": [{"third_order": ACTUATOR_THIRD_ORDER}],
+                       "sensors": [{"name": "tip_pitch_rate", "sites": [{"grid": 124, "component": 5}],
+                                    "kind": "velocity"}],
+                       "law": {"gain": [[0.02]]}}
+    m = client.post("/v1/models", json=defn)
+    assert m.status_code == 202, m.text
+    assert run_once(ctx) == "succeeded"
+    mid = m.json()["id"]
+    summary = client.get(f"/v1/models/{mid}").json()["summary"]
+    assert summary["aero"]["n_control"] == 1
+    rfa = client.get(f"/v1/models/{mid}/rfa").json()
+    A0 = np.array(rfa["A0"])
+    # A trailing-edge-down flap lifts the wing: a non-zero steady control column.
+    assert A0.shape == (14, 15) and np.abs(A0[:, 14]).max() > 1e-3 * np.abs(A0[:, :14]).max()
+    flutter = {}
+    for loop in ("open", "closed"):
+        rr = client.post(f"/v1/models/{mid}/flutter", json={"flight": FLIGHT, "loop": loop})
+        assert rr.status_code == 200, rr.text
+        flutter[loop] = rr.json()["flutter"]
+    assert flutter["open"] is not None and flutter["closed"] is not None
+    assert flutter["closed"]["dynamic_pressure"] != pytest.approx(flutter["open"]["dynamic_pressure"], rel=1e-3)
