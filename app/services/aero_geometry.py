@@ -25,7 +25,8 @@ from app.services.aero import check_k, register_blob, store_dataset_row
 from app.services.context import Context
 
 MAX_BOXES = 2000
-"""Most modelled boxes of one geometry (the image of a half model doubles the kernel's size)."""
+"""Most boxes the kernel sees for one geometry: the modelled ones, twice that for a half model
+(its mirror image is part of the kernel).  2000 boxes take about 3 GB of working memory."""
 
 MAX_AIC_BYTES = 1_000_000_000
 """Largest stored pressure-AIC set, ``16 n_box^2 n_k`` bytes."""
@@ -58,8 +59,10 @@ def _lattice(spec: dict[str, Any]):  # noqa: ANN202
         offsets.append(start)
         sizes.append((s.size - 1, c.size - 1))
         start += (s.size - 1) * (c.size - 1)
-    if start > MAX_BOXES:
-        raise PayloadTooLarge(f"{start} boxes exceed the limit of {MAX_BOXES} boxes per geometry", field="panels")
+    mirrored = 2 if spec.get("symmetry", "none") != "none" else 1
+    if mirrored * start > MAX_BOXES:
+        what = f"{start} boxes and their mirror image" if mirrored == 2 else f"{start} boxes"
+        raise PayloadTooLarge(f"{what} exceed the limit of {MAX_BOXES} boxes per geometry", field="panels")
     controls = []
     for i, cs in enumerate(spec.get("controls", [])):
         f = f"controls[{i}]"
