@@ -108,7 +108,7 @@ def main() -> None:
         print(f"{r['n_box']:>6} {r['grid']:>8} {r['n_k']:>4} {r['t_ref']:>9.3f} {r['t_aic']:>8.2f} "
               f"{r['t_aic'] / r['t_ref']:>8.0f} {r['t_proj']:>7.3f} {r['t_proj'] / r['t_ref']:>8.1f} "
               f"{r['blob_mb']:>8.0f} {second:>8.2f} {first / second:>8.1f} {r['rss_mb']:>8.0f}")
-    print("\nAIC: Qjj for all k (VLM once, DLM increment and one inverse per k); proj: Q_bb + no controls for "
+    print("\nAIC: Qjj for all k (VLM once, DLM increment and one inverse per k); proj: Q_bb (no control columns) for "
           f"{args.n_modes} shapes; reuse: reload the AIC blob and project (a second model on the same geometry); "
           "speed-up: (AIC + store + projection) / reuse; peak: resident memory of the process.")
 
