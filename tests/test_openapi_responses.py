@@ -25,7 +25,7 @@ METHODS = ("get", "post", "put", "patch", "delete")
 PROBLEM = "application/problem+json"
 SIGNATURES = {"image/png": b"\x89PNG", "application/x-npz": b"PK", "image/svg+xml": b"<?xml"}
 PATH_KINDS = {"structure_id": "structure", "aero_id": "aero", "matrix_id": "matrix", "basis_id": "modal_basis",
-              "model_id": "model", "job_id": "sweep_job"}
+              "model_id": "model", "job_id": "sweep_job", "geometry_id": "aero_geometry"}
 CONTROL_PATHS = ("/frequency-response", "/time-response")
 
 
@@ -177,5 +177,6 @@ def test_every_answer_validates_against_its_declared_schema(client, ctx) -> None
     # Every declared success media type was answered and checked at least once.
     declared = {(f"{m} {p}", c, t) for m, p, op in _operations(doc) for c, r in op["responses"].items()
                 if c.startswith("2") for t in r.get("content", {})}
-    assert not declared - checker.seen, sorted(declared - checker.seen)
+    missing = declared - checker.seen
+    assert not missing, sorted(missing)
     assert {c for _, c, _ in checker.seen} >= {"200", "201", "202", "401", "404", "422"}

@@ -79,12 +79,19 @@ def upload_aero(
 def list_aero(
     limit: Limit = 50, offset: Offset = 0, principal: Principal = Depends(get_principal), ctx: Context = Depends(get_ctx)
 ) -> dict[str, Any]:
-    return page(ctx, AeroDataset, principal.tenant_id, limit, offset, svc.aero_out)
+    # Aero geometries share the table but are their own resource (GET /v1/aero-geometry/{id}).
+    return page(ctx, AeroDataset, principal.tenant_id, limit, offset, svc.aero_out, AeroDataset.basis != "geometry")
 
 
 @router.get("/aero/{aero_id}", response_model=AeroOut, summary="Show an aero dataset")
 def get_aero(aero_id: str, principal: Principal = Depends(get_principal), ctx: Context = Depends(get_ctx)) -> dict[str, Any]:
-    return svc.aero_out(svc.get_aero(ctx, principal.tenant_id, aero_id))
+    row = svc.get_aero(ctx, principal.tenant_id, aero_id)
+    if row.basis == "geometry":
+        from app.errors import NotFound
+
+        raise NotFound(f"aero dataset {aero_id} not found (it is an aero geometry: "
+                       f"GET /v1/aero-geometry/{aero_id})", field="aero_id")
+    return svc.aero_out(row)
 
 
 @router.post("/modal-bases", status_code=201, response_model=ModalBasisUploaded, tags=["aero"],

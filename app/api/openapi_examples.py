@@ -48,6 +48,7 @@ _NOT_FOUND = {
     "basis_id": ("modal_basis_id", "modal basis {} not found"),
     "model_id": ("model_id", "model {} not found"),
     "job_id": ("job_id", "job {} not found"),
+    "geometry_id": ("geometry_id", "aero geometry {} not found"),
 }
 """Path parameter → (field, detail) of the service's 404."""
 

@@ -41,10 +41,27 @@ SWEEP_PARAMS: dict[str, Any] = {
 VALIDATION_PARAMS: dict[str, Any] = {"variation": {"k_theta": 16.45}, "n_modes": 4}
 """The seeded validation job: the decoupled spring against a direct full-order solution."""
 
+GEOMETRY_STRUCTURE_NAME = "wing + tip store with coordinates"
+"""The bundled structure again, with its elastic-axis grids at (0, y, 0), for the aero geometry."""
+GEOMETRY_SPEC: dict[str, Any] = {
+    "name": "wing DLM 12 x 6",
+    "panels": [{"p1": [-0.12, 0.0, 0.0], "chord_root": 0.3, "p4": [-0.12, 1.2, 0.0], "chord_tip": 0.3,
+                "n_span": 12, "n_chord": 6}],
+    "controls": [{"name": "flap", "panel": 0, "span_boxes": [6, 12], "chord_boxes": [5, 6],
+                  "hinge": [[0.13, 0.6, 0.0], [0.13, 1.2, 0.0]]}],
+    "mach": 0.0,
+    "k": [0.0, 0.02, 0.05, 0.1, 0.15, 0.2, 0.3, 0.4, 0.5, 0.6, 0.8, 1.0, 1.2, 1.5],
+    "semichord": 0.15,
+    "symmetry": "symmetric",
+    "spline": {"kind": "beam", "grids": list(range(100, 125)), "signs": {"3": -1, "4": -1}},
+}
+"""The seeded aero geometry: the bundled wing on a 12 x 6 doublet lattice with an outboard flap."""
+
 KINDS = ("structure", "aero", "control_aero", "matrix", "modal_basis", "model", "build_job", "control_model",
-         "control_build_job", "sweep_job", "validation_job")
+         "control_build_job", "sweep_job", "validation_job", "geometry_structure", "aero_geometry")
 _PREFIX = {"structure": "st", "aero": "ae", "control_aero": "ae", "matrix": "mx", "modal_basis": "mb", "model": "md",
-           "control_model": "md", "sweep_job": "job", "validation_job": "job"}
+           "control_model": "md", "sweep_job": "job", "validation_job": "job", "geometry_structure": "st",
+           "aero_geometry": "ag"}
 
 
 def _scope(tenant_name: str, kind: str) -> str:
@@ -140,4 +157,16 @@ def seed_example(ctx, tenant_id: str, tenant_name: str) -> dict[str, str]:  # no
         ids["control_model"], ids["control_build_job"] = model.id, job.id if job is not None else ""
     _queue(ctx, tenant_id, tenant_name, "sweep_job", "sweep", ids["model"], SWEEP_PARAMS)
     _queue(ctx, tenant_id, tenant_name, "validation_job", "validate", ids["model"], VALIDATION_PARAMS)
+    from app.schemas.aero_geometry import AeroGeometryCreate
+    from app.services.aero_geometry import store_geometry
+
+    with scoped("geometry_structure"):
+        grids = np.arange(100, 100 + wing.y.size)
+        xyz = np.column_stack([np.zeros(wing.y.size), wing.y, np.zeros(wing.y.size)])
+        ids["geometry_structure"] = store_structure(
+            ctx, tenant_id, wing.K, wing.M, labels=np.asarray(wing.dof_labels, dtype=np.int64), coordinates=(grids, xyz),
+            units=wing.units, name=GEOMETRY_STRUCTURE_NAME).row.id
+    with scoped("aero_geometry"):
+        ids["aero_geometry"] = store_geometry(ctx, tenant_id, AeroGeometryCreate.model_validate(
+            {**GEOMETRY_SPEC, "structure_id": ids["geometry_structure"]}))[0].id
     return example_ids(tenant_name)

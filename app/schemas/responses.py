@@ -138,6 +138,31 @@ class AeroUploaded(AeroOut, _Uploaded):
     """The stored GAF table, as the upload answers it."""
 
 
+class AeroGeometryOut(_Out):
+    """Lifting-surface panels, flow and spline; the doublet-lattice GAFs are computed at build."""
+
+    id: str
+    name: str | None
+    structure_id: str | None = Field(..., description="The structure whose grids the spline uses.")
+    mach: float
+    semichord: float = Field(..., description="Reference semichord b; k = ω b / V.")
+    k: list[float] = Field(..., description="Reduced frequencies of the GAFs (first values).")
+    symmetry: str | None = Field(..., description="none, symmetric or antisymmetric about the xz plane.")
+    n_boxes: int = Field(..., description="Doublet-lattice boxes (a half model's mirror image included).")
+    n_control: int
+    controls: list[str]
+    spline: dict[str, Any] | None
+    dofs: list[int] = Field(..., description="Structural DOFs the spline uses (first values).")
+    panels: list[dict[str, Any]] | None
+    aics_cached: bool = Field(..., description="The AICs were computed by an earlier build and are kept.")
+    sha256: str
+    created_at: datetime
+
+
+class AeroGeometryUploaded(AeroGeometryOut, _Uploaded):
+    """The stored aero geometry, as the upload answers it."""
+
+
 class ModalBasisUploaded(ModalBasisOut, _Uploaded):
     """The stored modal basis, as the upload answers it."""
 

@@ -37,6 +37,7 @@ PATH_PARAMETERS = {
     "basis_id": EXAMPLE_IDS["modal_basis"],
     "model_id": EXAMPLE_IDS["model"],
     "job_id": EXAMPLE_IDS["sweep_job"],
+    "geometry_id": EXAMPLE_IDS["aero_geometry"],
 }
 """Example value of each path parameter (a sweep job, so that ``/download`` works too)."""
 
