@@ -261,17 +261,17 @@ def _blocks(F: np.ndarray, aK: np.ndarray, aM: np.ndarray, chi: np.ndarray, lam:
     rows = F.shape[0]
     N, n_f = lam.shape
     bK, bM = aK.shape[1], aM.shape[1]
-    FK = F[:, : bK * n_f].reshape(rows, bK, n_f)
-    FM = F[:, bK * n_f:].reshape(rows, bM, n_f)
-    # one GEMM per block with the shared F_j: (rows, n_f) @ (n_f, N * n_f)
-    X = np.ascontiguousarray(np.swapaxes(chi, 0, 1)).reshape(n_f, N * n_f)
-    UK = np.zeros((rows, N, n_f))
-    UM = np.zeros((rows, N, n_f))
+    # The case weights aK, -lam aM scale columns of chi, so they are applied
+    # to the small stacked right-hand side and all blocks go through one GEMM
+    # (rows, (bK + bM) n_f) @ ((bK + bM) n_f, N n_f).
+    X = np.swapaxes(chi, 0, 1)                                     # (n_f, N, n_f)
+    Z = np.empty((bK + bM, n_f, N, n_f))
     for b in range(bK):
-        UK += (FK[:, b, :] @ X).reshape(rows, N, n_f) * aK[None, :, b, None]
+        np.multiply(X, aK[None, :, b, None], out=Z[b])
+    lam_M = -lam[None]                                             # (1, N, n_f)
     for b in range(bM):
-        UM += (FM[:, b, :] @ X).reshape(rows, N, n_f) * aM[None, :, b, None]
-    return UK - lam[None] * UM
+        np.multiply(X, aM[None, :, b, None] * lam_M, out=Z[bK + b])
+    return (F @ Z.reshape((bK + bM) * n_f, N * n_f)).reshape(rows, N, n_f)
 
 
 def frequency_error(en: EnergyNorm, a: np.ndarray, has_dK: np.ndarray, has_dM: np.ndarray,

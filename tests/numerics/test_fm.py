@@ -465,3 +465,21 @@ def test_stiffness_only_batch_equals_the_general_mass_reduction(plate):
     slow = solve_variations(general, V)
     for name in ("omega_a", "chi_a", "lambda_a"):
         assert np.array_equal(getattr(fast, name), getattr(slow, name)), name
+
+
+def test_energy_blocks_match_the_explicit_kronecker_form():
+    # _blocks applies F to z = [aK kron chi, -lam aM kron chi] of every case
+    # and mode in one GEMM; reference: z built explicitly, case by case.
+    from app.numerics.fm_estimate import _blocks
+
+    rng = np.random.default_rng(4)
+    N, n_f, bK, bM, rows = 7, 5, 3, 2, 11
+    F = rng.standard_normal((rows, (bK + bM) * n_f))
+    aK, aM = rng.standard_normal((N, bK)), rng.standard_normal((N, bM))
+    chi, lam = rng.standard_normal((N, n_f, n_f)), rng.standard_normal((N, n_f))
+    ref = np.empty((rows, N, n_f))
+    for c in range(N):
+        for f in range(n_f):
+            z = np.concatenate([np.kron(aK[c], chi[c, :, f]), -lam[c, f] * np.kron(aM[c], chi[c, :, f])])
+            ref[:, c, f] = F @ z
+    assert np.allclose(_blocks(F, aK, aM, chi, lam), ref, rtol=1e-13, atol=1e-13 * np.abs(ref).max())
