@@ -483,3 +483,58 @@ def test_energy_blocks_match_the_explicit_kronecker_form():
             z = np.concatenate([np.kron(aK[c], chi[c, :, f]), -lam[c, f] * np.kron(aM[c], chi[c, :, f])])
             ref[:, c, f] = F @ z
     assert np.allclose(_blocks(F, aK, aM, chi, lam), ref, rtol=1e-13, atol=1e-13 * np.abs(ref).max())
+
+
+@pytest.mark.parametrize("make", ["lattice", "tube"])
+def test_error_estimate_bounds_the_error_with_reused_lanczos_factors(make):
+    """As the dense-plate bound test, on sparse models whose estimate reuses the Lanczos factors.
+
+    The estimate's shift is then the Lanczos shift (not half the lowest basic
+    eigenvalue); it must still never fall below the actual error where that
+    is resolvable (1e-7).  On the lattice it stays within 30x above it as in
+    the dense test; on the tube (where the estimate of the mode next to the
+    strut is ~90x pessimistic with either shift) it must agree within 2x with
+    the estimate built from its own factorization at the basic shift.
+    """
+    from app.examples.meshes import shell_tube
+
+    if make == "lattice":
+        lm = lattice_model(2400, seed=1)
+        K, M, (i, j), k0 = lm.K, lm.M, lm.spring_dofs, lm.spring_stiffness
+        fam = spring_family("k", lm.n, i, j, nominal=k0)
+        Mf = _point_mass(lm.n, i, MF_VALUE)
+        basic, values = k0, np.geomspace(0.02, 30.0, 7) * k0
+    else:
+        tube = shell_tube(16, 24)
+        K, M, (i, j) = tube.K, tube.M, tube.strut_dofs
+        fam = spring_family("k", tube.n, i, j)
+        Mf = _point_mass(tube.n, i, 10 * tube.M.diagonal()[i])
+        basic, values = 0.0, np.geomspace(1e2, 1e6, 5)  # N/m: a strut from soft to stiff
+    n = K.shape[0]
+    assert n > fm.DENSE_MAX_N
+    modes = fictitious_mass_modes(K, M, Mf, N_F)
+    model = build_reduced_model(K, M, Mf, modes, [fam], [basic])
+    assert model.energy.sigma == modes.sigma  # the reuse path
+    sol = solve_variations(model, values[:, None])
+    real = [m for m in range(N_F) if m not in model.fictitious_modes]
+    checked = 0
+    for r, v in enumerate(values):
+        dK, dM = assemble_variation([fam], [v], n)
+        w = fm.direct_modes(K + dK, M + dM, N_F).omega_f
+        el = [m for m in real if w[m] > 0][:4]  # the lowest elastic ones, as in the dense test
+        err = np.abs(sol.omega_a[r, el] / w[el] - 1)
+        est = sol.error[r, el]
+        big = err > 1e-7
+        checked += int(big.sum())
+        assert np.all(est[big] >= err[big]), (v, est, err)
+        if make == "lattice":
+            assert np.all(est[big] <= 30 * err[big] + 1e-6), (v, est, err)
+    assert checked > 0
+    if make == "tube":
+        own = build_reduced_model(K, M, Mf, fictitious_mass_modes(K, M, Mf, N_F, keep_factorization=False),
+                                  [fam], [basic])
+        assert own.energy.sigma != model.energy.sigma
+        e_own = solve_variations(own, values[:, None]).error[:, real]
+        e = sol.error[:, real]
+        sig = e_own > 1e-6
+        assert sig.any() and np.all((e[sig] > 0.5 * e_own[sig]) & (e[sig] < 2 * e_own[sig]))
