@@ -280,13 +280,19 @@ _SVG = ('<?xml version="1.0" encoding="utf-8" standalone="no"?>\n'
 
 def _crossing(kind: str, direction: str, q: float, V: float, omega: float, f: float, k: float, eig: list[float],
               slope: float | None, branch: dict[str, Any], participation: list[float], main: list[int],
-              density: float | None = 1.225, method: str = "state-space") -> dict[str, Any]:
-    return {
+              density: float | None = 1.225, method: str = "state-space",
+              estimate: dict[str, Any] | None = None, dq_dp: float | None = None,
+              domega_dp: float | None = None) -> dict[str, Any]:
+    out = {
         "type": kind, "direction": direction, "dynamic_pressure": q, "velocity": V, "density": density,
         "omega_rad_s": omega, "frequency_hz": f, "reduced_frequency": k, "eigenvalue": eig, "slope": slope,
         "branch": branch, "participation": participation, "main_participants": main, "valid": True,
         "method": method, "q_rtol": 1e-06,
     }
+    if estimate is not None:
+        out["error_estimate"] = {**estimate, "threshold": 0.01, "flagged": estimate["q_relative"] > 0.01}
+        out["sensitivities"] = {"dq_dp": {"k_theta": dq_dp}, "domega_dp": {"k_theta": domega_dp}}
+    return out
 
 
 # k_theta = 470 N·m/rad, matched sea-level flight: the store-pitch branch (13.18 Hz at q = 0)
@@ -295,12 +301,16 @@ _FLUTTER_NOMINAL = _crossing(
     "flutter", "destabilizing", 4977.8, 90.15, 49.097, 7.814, 0.081692, [1.8403e-15, 49.097], 0.0068341,
     {"kind": "structural", "mode": 2, "frequency_hz_at_q0": 13.182},
     [1.0, 0.092234, 0.10258, 0.029534, 0.0021512, 0.0019762, 0.00056745, 0.00064814, 0.00012711, 2.8725e-05,
-     0.00015118, 2.8463e-05, 2.0688e-05, 2.0102e-06], [1, 3])
+     0.00015118, 2.8463e-05, 2.0688e-05, 2.0102e-06], [1, 3],
+    estimate={"q_relative": 0.0030171, "omega_relative": 0.00053039, "structural": 3.6483e-05,
+              "aerodynamic": 0.0029806}, dq_dp=-0.35344, domega_dp=0.00078354)
 _DIVERGENCE_NOMINAL = _crossing(
     "divergence", "destabilizing", 4042.0, 81.236, 0.0, 0.0, 0.0, [-1.1491e-15, 4.6096e-09], 0.0052342,
     {"kind": "lag", "mode": None, "frequency_hz_at_q0": 0.00023343},
     [1.0, 0.011704, 0.018575, 0.0057448, 0.00036229, 0.00031002, 0.00011377, 0.00012533, 2.4671e-05, 1.4184e-06,
-     2.8157e-05, 5.3343e-06, 3.9347e-06, 4.7703e-08], [1])
+     2.8157e-05, 5.3343e-06, 3.9347e-06, 4.7703e-08], [1],
+    estimate={"q_relative": 3.6362e-05, "omega_relative": None, "structural": 3.6362e-05,
+              "aerodynamic": -6.7547e-10}, dq_dp=1.1638e-08, domega_dp=0.0)
 
 _FLUTTER = {
     "model_id": MODEL_ID,
@@ -316,6 +326,7 @@ _FLUTTER = {
     "crossings": [_DIVERGENCE_NOMINAL, _FLUTTER_NOMINAL],
     "spurious": [],
     "k_range": [0.0, 1.5],
+    "warnings": [],
 }
 
 _FREQUENCIES = {
