@@ -65,14 +65,20 @@ def _matrix_derivatives(entry: CachedModel, vals: np.ndarray, damping: str):  # 
     return dGM, dGB, dGK
 
 
+#: Largest spline (bytes of coefficients) kept with a cached model; a larger one is rebuilt per query.
+_SPLINE_CACHE_BYTES = 16 * 1024**2
+
+
 def _table(entry: CachedModel, n: int):  # noqa: ANN202
-    """The table's spline on the structural block, built once per cached model."""
+    """The table's spline on the structural block, built once per cached model when it is small."""
     from app.numerics.sensitivity import table_on_axis
 
     t = getattr(entry, "_gaf_on_axis", None)
     if t is None:
         t = table_on_axis(entry.aero.k, entry.aero.Q_b, n)
-        entry._gaf_on_axis = t  # the entry is per build version, so is the table
+        # 4 cubic coefficients per interval, real and imaginary parts, n x n terms.
+        if 4 * len(entry.aero.k) * 2 * n * n * 8 <= _SPLINE_CACHE_BYTES:
+            entry._gaf_on_axis = t  # the entry is per build version, so is the table
     return t
 
 
