@@ -276,10 +276,10 @@ def _table_point(GM, GB, GK, aero_table: Aero, b, q, omega, rho, V, max_steps):
         g = i[~bad]
         q[g] += dq[~bad]
         omega[g] += dw[~bad]
-        # An estimate needs two digits of the total move, not round-off: with quadratic
-        # convergence the step after one of 2 % of the move is far below it.
-        tq = np.maximum(1e-5 * q[g], 0.02 * np.abs(q[g] - q0[g]))
-        tw = np.maximum(1e-5 * omega[g], 0.02 * np.abs(omega[g] - w0[g]))
+        # An estimate needs about two digits of the total move, not round-off: with quadratic
+        # convergence the step after one of 10 % of the move is about 1 % of it.
+        tq = np.maximum(1e-5 * q[g], 0.1 * np.abs(q[g] - q0[g]))
+        tw = np.maximum(1e-5 * omega[g], 0.1 * np.abs(omega[g] - w0[g]))
         done = (np.abs(dq[~bad]) <= tq) & (np.abs(dw[~bad]) <= tw)
         act[g[done]] = False
     return q, omega
