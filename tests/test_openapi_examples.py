@@ -45,6 +45,16 @@ VALUE_CHECKED = {
     ("POST", "/v1/models/{model_id}/time-response"),
 }
 RTOL, ATOL = 1e-3, 1e-6
+# Deletions and the cancel, in the order a user cleaning up a fresh server would send them; each answers
+# its documented success or its documented 409 (the objects still in use, the job already finished).
+LIFECYCLE = (
+    ("DELETE", "/v1/structures/{structure_id}"),
+    ("DELETE", "/v1/aero/{aero_id}"),
+    ("DELETE", "/v1/matrices/{matrix_id}"),
+    ("DELETE", "/v1/modal-bases/{basis_id}"),
+    ("POST", "/v1/jobs/{job_id}/cancel"),
+    ("DELETE", "/v1/models/{model_id}"),
+)
 # Values that differ between runs (identifiers, clocks, content hashes of build results).
 VOLATILE = ("id", "created_at", "started_at", "finished_at", "result_sha256", "dataset_id", "structure_id",
             "model_id", "modal_basis_id")
@@ -86,9 +96,10 @@ def test_every_operation_has_request_success_and_problem_examples(client) -> Non
             if param["in"] == "path":
                 assert param["example"] in ox.EXAMPLE_IDS.values(), (name, param["name"])
                 assert "{" + param["name"] + "}" not in ox.example_path(path, method), name
-        _, content = _success(op)
+        status, content = _success(op)
         textual = [t for t in content if t not in BINARY]
-        assert textual and all("example" in content[t] for t in textual), (name, list(content))
+        assert (status == "204" and not content) or (textual and all("example" in content[t] for t in textual)), \
+            (name, list(content))
         # A typical client error, rendered as the service renders it.
         errors = {c: r for c, r in op["responses"].items() if c[0] in "45"}
         if op.get("parameters") or body or op.get("security"):
@@ -198,6 +209,8 @@ def test_examples_are_accepted_and_match_the_service(client, ctx) -> None:  # no
         if (method, path) not in ox.EXAMPLES:
             failures.append(f"{name}: no examples in app.api.openapi_examples.EXAMPLES")
             continue
+        if (method, path) in LIFECYCLE:
+            continue  # they change what the other examples use: below, on a server of their own
         if "application/json" in body:
             requests = [(k, {"json": e["value"]}) for k, e in body["application/json"]["examples"].items()]
         elif "multipart/form-data" in body:
@@ -253,3 +266,22 @@ def test_examples_are_accepted_and_match_the_service(client, ctx) -> None:  # no
             if r.status_code != int(code) or r.json() != documented:
                 failures.append(f"{method} {path}: the {code} example differs from the answer {r.status_code} {r.text[:300]}")
     assert not failures, "\n".join(failures)
+
+
+def test_lifecycle_examples_on_a_fresh_server(client, ctx) -> None:  # noqa: ANN001
+    _tid, key = seed_local(ctx)
+    client.headers["X-API-Key"] = key
+    schema = client.app.openapi()
+    ops = {(m, p): op for m, p, op in _operations(schema)}
+    assert set(LIFECYCLE) == {(m, p) for m, p in ops if m == "DELETE" or p.endswith("/cancel")}
+    answers = {}
+    for method, path in LIFECYCLE:
+        r = client.request(method, ox.example_path(path, method))
+        answers[(method, path)] = r.status_code
+        documented = ops[(method, path)]["responses"][str(r.status_code)]
+        if r.status_code >= 400:
+            assert r.json() == documented["content"][ox.PROBLEM]["example"], (method, path, r.text)
+    # On a fresh server: the structure and the tables are used by the seeded models, the pattern and the
+    # basis are not, the seeded sweep job has finished, and the model has no unfinished job.
+    assert list(answers.values()) == [409, 409, 204, 204, 409, 204], answers
+    assert client.get(ox.example_path("/v1/models/{model_id}")).status_code == 404

@@ -18,6 +18,7 @@ import pytest
 
 from app.schemas.examples import EXAMPLE_IDS
 from tests.helpers import example_upload_files, seed_local
+from worker.loop import run_once
 
 pytestmark = pytest.mark.parametrize("db_url", ["sqlite"], indirect=True)
 
@@ -50,7 +51,7 @@ def test_no_declared_success_schema_is_empty_and_errors_are_problems(client) -> 
         for code, r in op["responses"].items():
             if not code.startswith("2"):
                 continue
-            assert r.get("content"), (name, code)
+            assert bool(r.get("content")) == (code != "204"), (name, code)
             for media_type, media in r["content"].items():
                 schema = _resolve(doc, media.get("schema") or {})
                 if not schema or (schema.get("type") == "object" and not schema.get("properties")
@@ -62,7 +63,7 @@ def test_no_declared_success_schema_is_empty_and_errors_are_problems(client) -> 
         if op.get("parameters") or "requestBody" in op:
             wanted.append("422")
         if "requestBody" in op:
-            wanted.append("413")
+            wanted += ["413", "415"]
         if "{" in path:
             wanted.append("404")
         for code in wanted:
@@ -89,6 +90,13 @@ class Checker:
         if declared is None:
             self.failures.append(f"{name}: status {code} is not documented ({r.text[:200]})")
             return
+        if code == "204":
+            if r.content or declared.get("content"):
+                self.failures.append(f"{name}: 204 with a body")
+            self.seen.add((name, code, ""))
+            return
+        if code in ("201", "202") and not r.headers.get("location", "").startswith("/v1/"):
+            self.failures.append(f"{name}: {code} without a Location header")
         media = declared.get("content", {}).get(media_type)
         if media is None:
             self.failures.append(f"{name}: {code} {media_type} not documented ({list(declared.get('content', {}))})")
@@ -121,6 +129,10 @@ def _formats(doc: dict[str, Any], op: dict[str, Any]) -> tuple[str | None, list[
     return None, []
 
 
+def _lifecycle(method: str, path: str) -> bool:
+    return method == "DELETE" or path.endswith("/cancel")
+
+
 def test_every_answer_validates_against_its_declared_schema(client, ctx) -> None:  # noqa: ANN001
     _tid, key = seed_local(ctx)
     client.headers["X-API-Key"] = key
@@ -128,12 +140,26 @@ def test_every_answer_validates_against_its_declared_schema(client, ctx) -> None
     files = example_upload_files(scale=2.0)
     doc = client.get("/openapi.json").json()
     checker = Checker(doc)
-    for method, path, op in _operations(doc):
+    created: dict[str, str] = {}  # collection → the Location of the last object created there
+    ran_jobs = False
+    for method, path, op in sorted(_operations(doc), key=lambda o: _lifecycle(o[0], o[1])):
         name = f"{method} {path}"
+        if _lifecycle(method, path) and not ran_jobs:
+            while run_once(ctx) is not None:  # what was queued above, so that its model can go
+                pass
+            ran_jobs = True
+            # A queued job to cancel.
+            r = client.post(f"/v1/models/{ids['model']}/sweep-jobs", json={"parameters": {"k_theta": [20.0, 30.0]}})
+            assert r.status_code == 202, r.text
+            created["/v1/jobs"] = r.headers["location"]
         control = path.endswith(CONTROL_PATHS)
         url = path
         for pname, kind in PATH_KINDS.items():
             url = url.replace("{" + pname + "}", ids["control_model" if control and kind == "model" else kind])
+        if _lifecycle(method, path):
+            # The objects created above, which nothing uses: their deletion succeeds.
+            url = created[path.rsplit("/", 2)[0] if path.endswith("/cancel") else path.rsplit("/", 1)[0]]
+            url += "/cancel" if path.endswith("/cancel") else ""
         body = op.get("requestBody", {}).get("content", {})
         requests: list[dict[str, Any]] = []
         if "application/json" in body:
@@ -159,7 +185,14 @@ def test_every_answer_validates_against_its_declared_schema(client, ctx) -> None
             elif requests and "json" in requests[0]:
                 requests.append({"json": {**requests[0]["json"], "format": fmt}})
         for kwargs in requests:
-            checker.check(name, op, client.request(method, url, **kwargs))
+            r = client.request(method, url, **kwargs)
+            checker.check(name, op, r)
+            if r.status_code == 201 or (r.status_code == 202 and method == "POST" and path == "/v1/models"):
+                created[path] = r.headers["location"]
+                assert client.get(r.headers["location"]).status_code == 200, name
+        if _lifecycle(method, path):
+            # Again: the job has been cancelled, the object deleted.
+            checker.check(name, op, client.request(method, url))
         # The documented errors: a wrong key, an unknown identifier, an invalid input.
         if op.get("security"):
             checker.check(name, op, client.request(method, url, headers={"X-API-Key": "fx_never_issued"}, **requests[0]))
@@ -170,12 +203,20 @@ def test_every_answer_validates_against_its_declared_schema(client, ctx) -> None
             checker.check(name, op, client.request(method, unknown, **requests[0]))
         if "application/json" in body:
             checker.check(name, op, client.request(method, url, json={"no_such_field": 1}))
+            # JSON sent as text/plain: the media type is named, not the body.
+            r = client.request(method, url, content=json.dumps(requests[0]["json"]), headers={"Content-Type": "text/plain"})
+            assert r.status_code == 415 and r.json()["field"] == "Content-Type", (name, r.text)
+            checker.check(name, op, r)
+        if "multipart/form-data" in body:
+            r = client.request(method, url, json={"name": "not a form"})
+            assert r.status_code == 415, (name, r.text)
+            checker.check(name, op, r)
         elif op.get("parameters") and any(p["in"] == "query" for p in op["parameters"]):
             q = next(p for p in op["parameters"] if p["in"] == "query")
             checker.check(name, op, client.request(method, url, params={q["name"]: "-1" if q["name"] != "format" else "x"}))
     assert not checker.failures, "\n".join(checker.failures)
     # Every declared success media type was answered and checked at least once.
     declared = {(f"{m} {p}", c, t) for m, p, op in _operations(doc) for c, r in op["responses"].items()
-                if c.startswith("2") for t in r.get("content", {})}
+                if c.startswith("2") for t in (r.get("content") or {"": None})}
     assert not declared - checker.seen, sorted(declared - checker.seen)
-    assert {c for _, c, _ in checker.seen} >= {"200", "201", "202", "401", "404", "422"}
+    assert {c for _, c, _ in checker.seen} >= {"200", "201", "202", "204", "401", "404", "409", "415", "422"}

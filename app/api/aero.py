@@ -7,7 +7,7 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, File, Form, Response, UploadFile
 
-from app.api.deps import get_ctx, get_principal
+from app.api.deps import MULTIPART_BODY, get_ctx, get_principal
 from app.api.openapi_docs import content
 from app.api.pagination import Limit, Offset, page
 from app.api.uploads import spooled
@@ -15,6 +15,7 @@ from app.db.models import AeroDataset
 from app.errors import InvalidInput
 from app.schemas.responses import AeroOut, AeroPage, AeroUploaded, ModalBasisOut, ModalBasisUploaded
 from app.services import aero as svc
+from app.services import lifecycle
 from app.services.context import Context
 from app.services.structures import parse_units
 from app.services.tenants import Principal
@@ -37,7 +38,8 @@ def _json_list(raw: str | None, field: str, kind: type) -> list | None:
 
 
 @router.post("/aero", status_code=201, response_model=AeroUploaded, summary="Upload a GAF table Q(ik) (physical or modal basis)",
-             responses=content(AeroUploaded, description="Identical table was already stored: the existing dataset."))
+             responses=content(AeroUploaded, description="Identical table was already stored: the existing dataset."),
+             dependencies=MULTIPART_BODY)
 def upload_aero(
     response: Response,
     file: Annotated[UploadFile, File(description=".npz with 'Q' (n_k, n_rows, n_cols) complex and optionally 'k'; a .npy Q; "
@@ -74,6 +76,7 @@ def upload_aero(
     )
     if not created:
         response.status_code = 200
+    response.headers["Location"] = f"/v1/aero/{row.id}"
     return svc.aero_out(row, created)
 
 
@@ -91,7 +94,8 @@ def get_aero(aero_id: str, principal: Principal = Depends(get_principal), ctx: C
 
 @router.post("/modal-bases", status_code=201, response_model=ModalBasisUploaded, tags=["aero"],
              summary="Upload an external fictitious-mass modal basis",
-             responses=content(ModalBasisUploaded, description="Identical basis was already stored: the existing one."))
+             responses=content(ModalBasisUploaded, description="Identical basis was already stored: the existing one."),
+             dependencies=MULTIPART_BODY)
 def upload_modal_basis(
     response: Response,
     file: Annotated[UploadFile, File(description=".npz: omega_f (n_f,), GM_f (n_f,) or (n_f,n_f), phi_f (n_dofs, n_f) rows "
@@ -113,6 +117,7 @@ def upload_modal_basis(
     row, created = modal.store_modal_basis(ctx, principal.tenant_id, arrays, units=unit_map, name=name)
     if not created:
         response.status_code = 200
+    response.headers["Location"] = f"/v1/modal-bases/{row.id}"
     return modal.modal_out(row, created)
 
 
@@ -121,3 +126,17 @@ def get_modal_basis(basis_id: str, principal: Principal = Depends(get_principal)
     from app.services import modal
 
     return modal.modal_out(modal.get_modal_basis(ctx, principal.tenant_id, basis_id))
+
+
+@router.delete("/aero/{aero_id}", status_code=204, response_class=Response, summary="Delete an aero dataset",
+               responses={409: {"description": "A model's aero section names it: delete the model first."}})
+def delete_aero(aero_id: str, principal: Principal = Depends(get_principal), ctx: Context = Depends(get_ctx)) -> Response:
+    lifecycle.delete_aero(ctx, principal.tenant_id, aero_id)
+    return Response(status_code=204)
+
+
+@router.delete("/modal-bases/{basis_id}", status_code=204, response_class=Response, summary="Delete a modal basis",
+               tags=["aero"], responses={409: {"description": "A model is built from it: delete the model first."}})
+def delete_modal_basis(basis_id: str, principal: Principal = Depends(get_principal), ctx: Context = Depends(get_ctx)) -> Response:
+    lifecycle.delete_modal_basis(ctx, principal.tenant_id, basis_id)
+    return Response(status_code=204)

@@ -30,3 +30,27 @@ async def get_principal(request: Request, key: str | None = Security(api_key_hea
         principal = await run_in_threadpool(authenticate, ctx, key)
     ctx.limiter.take(principal.key_id)
     return principal
+
+
+def content_type(*allowed: str):  # noqa: ANN201
+    """A dependency answering 415 unless the request body is one of the ``allowed`` media types.
+
+    Without it a JSON body sent as text/plain would fail body validation (422)
+    and say nothing about the header that is wrong.
+    """
+    from app.errors import UnsupportedMedia
+
+    async def check(request: Request) -> None:
+        given = request.headers.get("content-type", "").split(";")[0].strip().lower()
+        if given in allowed or (given.endswith("+json") and "application/json" in allowed):
+            return
+        raise UnsupportedMedia(f"Content-Type {given or '(none)'} is not accepted here; send {' or '.join(allowed)}",
+                               field="Content-Type")
+
+    return check
+
+
+JSON_BODY = [Depends(content_type("application/json"))]
+"""Route dependencies of an operation with a JSON body."""
+MULTIPART_BODY = [Depends(content_type("multipart/form-data"))]
+"""Route dependencies of an upload (multipart form)."""

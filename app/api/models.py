@@ -7,13 +7,13 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, Header, Query, Response
 
-from app.api.deps import get_ctx, get_principal
+from app.api.deps import JSON_BODY, get_ctx, get_principal
 from app.api.openapi_docs import content
 from app.api.pagination import Limit, Offset, page
 from app.db.models import Job, Model
 from app.errors import Conflict
 from app.schemas.models import FrequencyQuery, ModelCreate, ValidationCreate
-from app.schemas.responses import FrequencyResult, JobOut, JobPage, ModelOut, ModelPage, ModelStatus
+from app.schemas.responses import FrequencyResult, JobKind, JobOut, JobPage, JobStatus, ModelOut, ModelPage, ModelStatus
 from app.services import jobs as jobq
 from app.services import models as svc
 from app.services import queries
@@ -36,6 +36,7 @@ def job_out(job: Job | None) -> JobOut | None:
         progress_percent=job.progress_percent,
         error=job.error,
         model_id=job.model_id,
+        cancel_requested=bool(job.cancel_requested),
         result=job.result,
         created_at=job.created_at,
         started_at=job.started_at,
@@ -60,7 +61,8 @@ def model_out(model: Model, job: Job | None) -> ModelOut:
 
 
 @router.post("/models", status_code=202, response_model=ModelOut, summary="Define a reduced FM model and queue its build",
-             responses=content(ModelOut, description="The same definition was submitted before: the existing model."))
+             responses=content(ModelOut, description="The same definition was submitted before: the existing model."),
+             dependencies=JSON_BODY)
 def create_model(
     body: ModelCreate,
     response: Response,
@@ -97,6 +99,7 @@ def get_model(model_id: str, principal: Principal = Depends(get_principal), ctx:
 
 @router.post("/models/{model_id}/frequencies",
              responses=content(FrequencyResult, description="Frequencies (Hz, rad/s) per case and mode, ascending, with a-posteriori error estimates."),
+             dependencies=JSON_BODY,
              summary="Natural frequencies of actual cases (Eqs. 16-23)")
 def frequencies(
     model_id: str, body: FrequencyQuery, principal: Principal = Depends(get_principal), ctx: Context = Depends(get_ctx)
@@ -117,10 +120,12 @@ def frequencies(
     return Response(orjson.dumps(out, option=orjson.OPT_SERIALIZE_NUMPY), media_type="application/json")
 
 
-@router.post("/models/{model_id}/validations", status_code=202, response_model=JobOut, summary="Check the FM model against a direct full-order solution")
+@router.post("/models/{model_id}/validations", status_code=202, response_model=JobOut, dependencies=JSON_BODY,
+             summary="Check the FM model against a direct full-order solution")
 def create_validation(
     model_id: str,
     body: ValidationCreate,
+    response: Response,
     idempotency_key: Annotated[str | None, Header(description="Retries with the same key return the same job.")] = None,
     principal: Principal = Depends(get_principal),
     ctx: Context = Depends(get_ctx),
@@ -133,8 +138,10 @@ def create_validation(
                        field="model_id")
     entry = queries.load_reduced(ctx, principal.tenant_id, model_id)
     queries.values_matrix(entry, variation=body.variation)
-    return enqueue_once(ctx, principal.tenant_id, "validate", model_id, body.model_dump(mode="json"),
-                        idempotency_key, f"POST /v1/models/{model_id}/validations")
+    job = enqueue_once(ctx, principal.tenant_id, "validate", model_id, body.model_dump(mode="json"),
+                       idempotency_key, f"POST /v1/models/{model_id}/validations")
+    response.headers["Location"] = f"/v1/jobs/{job.id}"
+    return job
 
 
 def enqueue_once(ctx: Context, tenant_id: str, kind: str, model_id: str, params: dict[str, Any],
@@ -167,11 +174,26 @@ def enqueue_once(ctx: Context, tenant_id: str, kind: str, model_id: str, params:
 jobs_router = APIRouter(prefix="/v1", tags=["jobs"])
 
 
-@jobs_router.get("/jobs", response_model=JobPage, summary="List jobs")
+@jobs_router.get("/jobs", response_model=JobPage, summary="List jobs, newest first, without their results")
 def list_jobs(
-    limit: Limit = 50, offset: Offset = 0, principal: Principal = Depends(get_principal), ctx: Context = Depends(get_ctx)
+    limit: Limit = 50,
+    offset: Offset = 0,
+    status: Annotated[JobStatus | None, Query(description="Only jobs in this state.")] = None,
+    kind: Annotated[JobKind | None, Query(description="Only jobs of this kind.")] = None,
+    model_id: Annotated[str | None, Query(max_length=64, description="Only the jobs of this model.")] = None,
+    principal: Principal = Depends(get_principal),
+    ctx: Context = Depends(get_ctx),
 ) -> dict[str, Any]:
-    return page(ctx, Job, principal.tenant_id, limit, offset, lambda r: job_out(r).model_dump(mode="json"))
+    filters = [Job.parent_id.is_(None)] if kind not in (JobKind.sweep_part, JobKind.sweep_merge) else []
+    if status is not None:
+        filters.append(Job.status == status.value)
+    if kind is not None:
+        filters.append(Job.kind == kind.value)
+    if model_id is not None:
+        filters.append(Job.model_id == model_id)
+    return page(ctx, Job, principal.tenant_id, limit, offset,
+                lambda r: job_out(r).model_dump(mode="json", exclude={"result"}),
+                *filters, newest_first=True)
 
 
 @jobs_router.get("/jobs/{job_id}", response_model=JobOut, summary="Status, progress and result of a job")
@@ -183,3 +205,34 @@ def get_job(job_id: str, principal: Principal = Depends(get_principal), ctx: Con
         if job is None:
             raise NotFound(f"job {job_id} not found", field="job_id")
         return job_out(job)
+
+
+@jobs_router.post("/jobs/{job_id}/cancel", status_code=202, response_model=JobOut, summary="Cancel a job",
+                  responses={409: {"description": "The job has already finished."}})
+def cancel_job(job_id: str, response: Response, principal: Principal = Depends(get_principal),
+               ctx: Context = Depends(get_ctx)) -> JobOut:
+    """A queued job ends at once (cancelled); a running one at its next checkpoint, and its parts with it."""
+    from app.errors import NotFound
+
+    was = None
+    with ctx.db.session() as s:
+        job = jobq.get_job(s, principal.tenant_id, job_id)
+        if job is None:
+            raise NotFound(f"job {job_id} not found", field="job_id")
+        was = job.status
+    if was in jobq.TERMINAL:
+        raise Conflict(f"job {job_id} is {was}; only queued or running jobs can be cancelled", field="job_id")
+    jobq.request_cancel(ctx, principal.tenant_id, job_id)
+    response.headers["Location"] = f"/v1/jobs/{job_id}"
+    with ctx.db.session() as s:
+        return job_out(jobq.get_job(s, principal.tenant_id, job_id))
+
+
+@router.delete("/models/{model_id}", status_code=204, response_class=Response, summary="Delete a model and its jobs",
+               responses={409: {"description": "One of its jobs is queued or running: cancel it or wait."}})
+def delete_model(model_id: str, principal: Principal = Depends(get_principal), ctx: Context = Depends(get_ctx)) -> Response:
+    """Delete the model, its finished jobs and the build result (unless another model shares it)."""
+    from app.services import lifecycle
+
+    lifecycle.delete_model(ctx, principal.tenant_id, model_id)
+    return Response(status_code=204)

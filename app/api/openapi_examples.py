@@ -156,6 +156,10 @@ def _problems(method: str, path: str, op: dict[str, Any], spec: OperationExample
         out[422] = ("Invalid input: `field` names it, `errors` lists every problem.",
                     problem_example(422, detail, fld, instance))
     if "requestBody" in op:
+        wanted = " or ".join(op["requestBody"].get("content", {})) or "the documented media type"
+        out[415] = ("The body is not of the media type this operation reads (Content-Type).",
+                    problem_example(415, f"Content-Type text/plain is not accepted here; send {wanted}",
+                                    "Content-Type", instance))
         # The default limits of app.settings.Settings.
         multipart = "multipart/form-data" in op["requestBody"].get("content", {})
         setting, limit = ("FICTUS_MAX_UPLOAD_BYTES", 2 * 1024**3) if multipart else ("FICTUS_MAX_JSON_BYTES", 16 * 1024**2)
@@ -167,8 +171,9 @@ def _problems(method: str, path: str, op: dict[str, Any], spec: OperationExample
                                        "X-API-Key", instance), "retry_after_seconds": 0.005})
         out[503] = ("The database is unreachable: retry after `Retry-After` seconds.",
                     problem_example(503, "the database is unavailable; retry shortly", None, instance))
-    for status, (description, detail, fld) in (spec.errors if spec else {}).items():
-        out[status] = (description, problem_example(status, detail, fld, instance))
+    for status, (description, detail, fld, *extra) in (spec.errors if spec else {}).items():
+        # A fourth entry: the problem's further members (e.g. the objects that are in the way).
+        out[status] = (description, {**problem_example(status, detail, fld, instance), **(extra[0] if extra else {})})
     return out
 
 
@@ -177,8 +182,15 @@ def _success_status(op: dict[str, Any]) -> str | None:
     return next((c for c in op.get("responses", {}) if c.startswith("2")), None)
 
 
+LOCATION = {"description": "Where the created resource (or the queued job) is read: a path under /v1.",
+            "schema": {"type": "string"}}
+
+
 def _apply(method: str, path: str, op: dict[str, Any], spec: OperationExamples | None) -> None:
     responses = op.setdefault("responses", {})
+    for code in ("201", "202"):
+        if code in responses:
+            responses[code].setdefault("headers", {})["Location"] = LOCATION
     ids = {**PATH_PARAMETERS, **(spec.path_params if spec else {})}
     for param in op.get("parameters", []):
         if param.get("in") == "path" and param["name"] in ids:
@@ -261,6 +273,8 @@ def missing_examples(schema: dict[str, Any]) -> list[str]:
                 if not (media.get("examples") or "example" in media):
                     problems.append(f"{name}: no {media_type} request example")
             status = _success_status(op)
+            if status == "204":  # no content, nothing to show
+                continue
             content = op["responses"].get(status, {}).get("content", {}) if status else {}
             if not any("example" in (m or {}) or (m or {}).get("examples") for m in content.values()):
                 problems.append(f"{name}: no success-response example")

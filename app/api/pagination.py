@@ -17,13 +17,15 @@ Offset = Annotated[int, Query(ge=0, le=MAX_OFFSET, description="Items to skip.")
 
 
 def page(
-    ctx: Context, model, tenant_id: str, limit: int, offset: int, out: Callable[[Any], Any], *filters  # noqa: ANN001
+    ctx: Context, model, tenant_id: str, limit: int, offset: int, out: Callable[[Any], Any], *filters,  # noqa: ANN001
+    newest_first: bool = False,
 ) -> dict[str, Any]:
-    """One page of a tenant's rows, oldest first, with the total and the next offset."""
+    """One page of a tenant's rows, oldest (or newest) first, with the total and the next offset."""
     with ctx.db.session() as s:
         q = select(model).where(model.tenant_id == tenant_id, *filters)
         total = s.scalar(select(func.count()).select_from(q.subquery()))
-        rows = s.scalars(q.order_by(model.created_at, model.id).limit(limit).offset(offset)).all()
+        order = (model.created_at.desc(), model.id.desc()) if newest_first else (model.created_at, model.id)
+        rows = s.scalars(q.order_by(*order).limit(limit).offset(offset)).all()
         items = [out(r) for r in rows]
     return {"items": items, "total": total, "limit": limit, "offset": offset,
             "next_offset": offset + limit if offset + limit < total else None}

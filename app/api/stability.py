@@ -9,7 +9,7 @@ import numpy as np
 import orjson
 from fastapi import APIRouter, Depends, Header, Query, Response
 
-from app.api.deps import get_ctx, get_principal
+from app.api.deps import JSON_BODY, get_ctx, get_principal
 from app.api.models import enqueue_once
 from app.api.openapi_docs import content
 from app.errors import InvalidInput
@@ -56,13 +56,13 @@ def _json(out: Any) -> Response:
 
 
 @router.post("/models/{model_id}/flutter", summary="Flutter and divergence crossings of an actual case",
-             responses=content(FlutterResult))
+             responses=content(FlutterResult), dependencies=JSON_BODY)
 def flutter(model_id: str, body: FlutterQuery, principal: Principal = Depends(get_principal), ctx: Context = Depends(get_ctx)) -> Response:
     return _json(_heavy(ctx, lambda: svc.flutter(ctx, principal.tenant_id, model_id, body)))
 
 
 @router.post("/models/{model_id}/root-locus", summary="Tracked root-locus branches vs q (JSON, SVG or PNG)",
-             responses=content(RootLocusResult, "image/svg+xml", "image/png"))
+             responses=content(RootLocusResult, "image/svg+xml", "image/png"), dependencies=JSON_BODY)
 def root_locus(model_id: str, body: RootLocusQuery, principal: Principal = Depends(get_principal), ctx: Context = Depends(get_ctx)) -> Response:
     out = _heavy(ctx, lambda: svc.root_locus(ctx, principal.tenant_id, model_id, body))
     if isinstance(out, bytes):
@@ -71,7 +71,7 @@ def root_locus(model_id: str, body: RootLocusQuery, principal: Principal = Depen
 
 
 @router.post("/models/{model_id}/state-space", summary="Eq. 14 system matrix A (and B) at (q, V)",
-             responses=content(StateSpaceResult, "application/x-npz"))
+             responses=content(StateSpaceResult, "application/x-npz"), dependencies=JSON_BODY)
 def state_space(model_id: str, body: StateSpaceQuery, principal: Principal = Depends(get_principal), ctx: Context = Depends(get_ctx)) -> Response:
     out = _heavy(ctx, lambda: svc.state_space(ctx, principal.tenant_id, model_id, body))
     if isinstance(out, bytes):
@@ -80,7 +80,7 @@ def state_space(model_id: str, body: StateSpaceQuery, principal: Principal = Dep
 
 
 @router.post("/models/{model_id}/frequency-response", summary="Open-loop responses, commands/gusts → sensors, and loop margins",
-             responses=content(FrequencyResponseResult, "image/svg+xml", "image/png"))
+             responses=content(FrequencyResponseResult, "image/svg+xml", "image/png"), dependencies=JSON_BODY)
 def frequency_response(model_id: str, body: FrequencyResponseQuery, principal: Principal = Depends(get_principal),
                        ctx: Context = Depends(get_ctx)) -> Response:
     out = _heavy(ctx, lambda: svc.frequency_response(ctx, principal.tenant_id, model_id, body))
@@ -88,7 +88,7 @@ def frequency_response(model_id: str, body: FrequencyResponseQuery, principal: P
 
 
 @router.post("/models/{model_id}/time-response", summary="Response to a command step or a discrete gust",
-             responses=content(TimeResponseResult, "image/svg+xml", "image/png"))
+             responses=content(TimeResponseResult, "image/svg+xml", "image/png"), dependencies=JSON_BODY)
 def time_response(model_id: str, body: TimeResponseQuery, principal: Principal = Depends(get_principal),
                   ctx: Context = Depends(get_ctx)) -> Response:
     out = _heavy(ctx, lambda: svc.time_response(ctx, principal.tenant_id, model_id, body))
@@ -105,15 +105,17 @@ def _render_sweep(result: dict[str, Any], fmt: str) -> Response:
 
 @router.post("/models/{model_id}/sweeps", summary="Frequencies and flutter over a 1-D or 2-D grid of variation values",
              responses={**content(SweepResult, "text/csv", "image/svg+xml", "image/png"),
-                        413: {"description": "Too many points: submit a sweep job."}})
+                        413: {"description": "Too many points: submit a sweep job."}}, dependencies=JSON_BODY)
 def sweep(model_id: str, body: SweepQuery, principal: Principal = Depends(get_principal), ctx: Context = Depends(get_ctx)) -> Response:
     return _render_sweep(_heavy(ctx, lambda: svc.sweep(ctx, principal.tenant_id, model_id, body)), body.format)
 
 
-@router.post("/models/{model_id}/sweep-jobs", status_code=202, response_model=JobOut, summary="Run a large sweep as a background job")
+@router.post("/models/{model_id}/sweep-jobs", status_code=202, response_model=JobOut, dependencies=JSON_BODY,
+             summary="Run a large sweep as a background job")
 def sweep_job(
     model_id: str,
     body: SweepQuery,
+    response: Response,
     idempotency_key: Annotated[str | None, Header(description="Retries with the same key return the same job.")] = None,
     principal: Principal = Depends(get_principal),
     ctx: Context = Depends(get_ctx),
@@ -122,8 +124,10 @@ def sweep_job(
     svc.sweep_grid(entry, body)
     if body.flutter is not None:
         svc._need_aero(entry)
-    return enqueue_once(ctx, principal.tenant_id, "sweep", model_id, body.model_dump(mode="json"), idempotency_key,
-                        f"POST /v1/models/{model_id}/sweep-jobs")
+    job = enqueue_once(ctx, principal.tenant_id, "sweep", model_id, body.model_dump(mode="json"), idempotency_key,
+                       f"POST /v1/models/{model_id}/sweep-jobs")
+    response.headers["Location"] = f"/v1/jobs/{job.id}"
+    return job
 
 
 @router.get("/jobs/{job_id}/download", summary="A sweep job's result as JSON, CSV, SVG or PNG",
@@ -141,7 +145,8 @@ def download(
         if job is None:
             raise NotFound(f"job {job_id} not found", field="job_id")
         if job.kind != "sweep":
-            raise InvalidInput("only sweep jobs have downloadable results", field="job_id")
+            raise Conflict(f"job {job_id} is a {job.kind} job; only sweep jobs have a downloadable result "
+                           f"(see GET /v1/jobs/{job_id})", field="job_id", extra={"job_kind": job.kind})
         if job.status != "succeeded":
             raise Conflict(f"job {job_id} is {job.status}", field="job_id")
         result = job.result

@@ -6,13 +6,14 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, File, Form, Response, UploadFile
 
-from app.api.deps import get_ctx, get_principal
+from app.api.deps import MULTIPART_BODY, get_ctx, get_principal
 from app.api.openapi_docs import content
 from app.api.pagination import Limit, Offset, page
 from app.api.uploads import spooled
 from app.db.models import Matrix, Structure
 from app.errors import InvalidInput, NotFound
 from app.schemas.responses import MatrixOut, MatrixPage, MatrixUploaded, StructureOut, StructurePage, StructureUploaded
+from app.services import lifecycle
 from app.services import structures as svc
 from app.services.context import Context
 from app.services.tenants import Principal
@@ -23,7 +24,8 @@ FORMATS = "npz, npy, mtx (Matrix Market), op4, dmig, mat, hdf5; detected from co
 
 
 @router.post("/structures", status_code=201, response_model=StructureUploaded, summary="Upload a finite-element structure (M, K)",
-             responses=content(StructureUploaded, description="Identical content was already stored: the existing structure."))
+             responses=content(StructureUploaded, description="Identical content was already stored: the existing structure."),
+             dependencies=MULTIPART_BODY)
 def upload_structure(
     response: Response,
     mass: Annotated[UploadFile, File(description="Mass matrix M (sparse, symmetric).")],
@@ -50,6 +52,7 @@ def upload_structure(
     res = svc.store_structure(ctx, principal.tenant_id, K, M, labels=label_arr, units=unit_map, name=name)
     if not res.created:
         response.status_code = 200
+    response.headers["Location"] = f"/v1/structures/{res.row.id}"
     return svc.structure_out(res.row, res.created)
 
 
@@ -66,7 +69,8 @@ def get_structure(structure_id: str, principal: Principal = Depends(get_principa
 
 
 @router.post("/matrices", status_code=201, response_model=MatrixUploaded, summary="Upload one sparse matrix (e.g. a ΔK/ΔM variation pattern)",
-             responses=content(MatrixUploaded, description="Identical content was already stored: the existing matrix."))
+             responses=content(MatrixUploaded, description="Identical content was already stored: the existing matrix."),
+             dependencies=MULTIPART_BODY)
 def upload_matrix(
     response: Response,
     file: Annotated[UploadFile, File(description="The matrix.")],
@@ -81,6 +85,7 @@ def upload_matrix(
     row, created = svc.store_matrix(ctx, principal.tenant_id, A, name=name)
     if not created:
         response.status_code = 200
+    response.headers["Location"] = f"/v1/matrices/{row.id}"
     return svc.matrix_out(row, created)
 
 
@@ -98,3 +103,18 @@ def get_matrix(matrix_id: str, principal: Principal = Depends(get_principal), ct
         if row is None or row.tenant_id != principal.tenant_id:
             raise NotFound(f"matrix {matrix_id} not found", field="matrix_id")
         return svc.matrix_out(row)
+
+
+@router.delete("/structures/{structure_id}", status_code=204, response_class=Response, summary="Delete a structure",
+               responses={409: {"description": "A model is built from it: delete the model first."}})
+def delete_structure(structure_id: str, principal: Principal = Depends(get_principal), ctx: Context = Depends(get_ctx)) -> Response:
+    """Delete the structure and its matrix files (those no other upload shares)."""
+    lifecycle.delete_structure(ctx, principal.tenant_id, structure_id)
+    return Response(status_code=204)
+
+
+@router.delete("/matrices/{matrix_id}", status_code=204, response_class=Response, summary="Delete a matrix",
+               responses={409: {"description": "A model's variation pattern names it: delete the model first."}})
+def delete_matrix(matrix_id: str, principal: Principal = Depends(get_principal), ctx: Context = Depends(get_ctx)) -> Response:
+    lifecycle.delete_matrix(ctx, principal.tenant_id, matrix_id)
+    return Response(status_code=204)

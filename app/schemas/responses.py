@@ -210,7 +210,7 @@ class Crossing(_Out):
     participation: list[float] = Field(..., description="Share of each basic mode (0-based position) in the root.")
     main_participants: list[int] = Field(..., description="1-based modes with a share above 0.1.")
     valid: bool = Field(..., description="Inside the tabulated k range and the fit's trusted region.")
-    method: str
+    method: Literal["state_space", "pk"] = Field(..., description="As the request's `method`.")
     q_rtol: float
 
 
@@ -343,8 +343,8 @@ class Readiness(_Out):
     checks: dict[str, str]
 
 
-class JobOut(_Out):
-    """A background job; ``result`` only on GET /v1/jobs/{job_id}, never in lists."""
+class JobSummary(_Out):
+    """A background job as lists show it: everything but the result."""
 
     id: str
     kind: JobKind
@@ -355,10 +355,16 @@ class JobOut(_Out):
     progress_percent: float
     error: str | None
     model_id: str | None
-    result: dict[str, Any] | None = None
+    cancel_requested: bool = Field(..., description="A cancel was asked; a running job stops at its next checkpoint.")
     created_at: datetime
     started_at: datetime | None
     finished_at: datetime | None
+
+
+class JobOut(JobSummary):
+    """A background job with its result (GET /v1/jobs/{job_id}; null until it succeeded)."""
+
+    result: dict[str, Any] | None = None
 
 
 class ModelOut(_Out):
@@ -379,5 +385,5 @@ class ModelPage(Page[ModelOut]):
     pass
 
 
-class JobPage(Page[JobOut]):
-    pass
+class JobPage(Page[JobSummary]):
+    """Jobs newest first, without their results."""

@@ -241,7 +241,17 @@ def finish_cancelled(ctx: Context, lease: Lease) -> bool:
             return False
         _terminal(s, job, "cancelled", "cancelled at the client's request", now)
         _settle_parent(s, job, now)
+        _cancelled_build(s, job)
         return True
+
+
+def _cancelled_build(s: Session, job: Job) -> None:
+    """A model whose build was cancelled is failed (a ready one keeps its earlier build)."""
+    if job.kind == "build" and job.model_id and job.status == "cancelled":
+        model = s.get(Model, job.model_id)
+        if model is not None and model.status != "ready":
+            model.status = "failed"
+            model.error = "build cancelled"
 
 
 def _terminal(s: Session, job: Job, status: str, error: str | None, now: datetime) -> None:
@@ -272,11 +282,7 @@ def request_cancel(ctx: Context, tenant_id: str, job_id: str) -> Job | None:
             j.cancel_requested = True
             if j.status == "queued" or (j is job and j.lease_token is None):
                 _terminal(s, j, "cancelled", "cancelled at the client's request", now)
-        if job.kind == "build" and job.model_id and job.status == "cancelled":
-            model = s.get(Model, job.model_id)
-            if model is not None and model.status != "ready":
-                model.status = "failed"
-                model.error = "build cancelled"
+        _cancelled_build(s, job)
         s.flush()
         return job
 

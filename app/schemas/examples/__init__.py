@@ -49,8 +49,8 @@ class OperationExamples:
     matches ``success``); ``form``: multipart field values, files named by
     their file name, with ``files`` giving each file part's content type;
     ``success``: media type → example of the success response;
-    ``errors``: status → (description, problem detail, field) of typical
-    errors beyond the generic 401/404/422; ``extra``: further documented
+    ``errors``: status → (description, problem detail, field[, further
+    problem members]) of typical errors beyond the generic 401/404/422; ``extra``: further documented
     responses, status → (description, JSON example); ``path_params``: path
     parameters other than :data:`PATH_PARAMETERS` (e.g. a model with a
     control system); ``invalid``: (field, detail) of the typical 422.
@@ -60,7 +60,7 @@ class OperationExamples:
     request: dict[str, dict[str, Any]] | None = None
     form: dict[str, Any] | None = None
     files: dict[str, str] = field(default_factory=dict)
-    errors: dict[int, tuple[str, str, str | None]] = field(default_factory=dict)
+    errors: dict[int, tuple[Any, ...]] = field(default_factory=dict)
     extra: dict[int, tuple[str, Any]] = field(default_factory=dict)
     drop_media: tuple[str, ...] = ()
     path_params: dict[str, str] = field(default_factory=dict)
