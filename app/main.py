@@ -36,6 +36,29 @@ model built once with fictitious masses (Karpel & Wieseman, J. Aircraft 1994).
 Authenticate with the **Authorize** button: an API key in the `X-API-Key`
 header. Units are yours and must be consistent; they are recorded, never
 converted. Frequencies are in Hz and rad/s.
+
+A fresh `./scripts/serve` holds the bundled example (the wing with a tip store
+on the pitch spring `k_theta`, and the same model with a flap and pitch-rate
+feedback): every example below refers to it, so **Try it out** works as shown.
+
+**Names used throughout**
+
+- *q* is the dynamic pressure, written `dynamic_pressure` in bodies and answers
+  (`q_range` for a swept range). The paper's q_F and q_D, the flutter and
+  divergence dynamic pressures, are `flutter.dynamic_pressure` and
+  `divergence.dynamic_pressure` of a flutter answer, and
+  `flutter_dynamic_pressure` / `divergence_dynamic_pressure` per sweep point.
+- The state-space method is `method: "state_space"` (`"state-space"` is
+  accepted too); the operation exporting its matrices is `/state-space`.
+- Reduced frequency k = ω b / V with b the reference semichord.
+
+**Index bases**: one per concept.
+
+- 0-based: DOF indices (`dof`, `dofs`, mode-shape rows), positions in per-mode
+  arrays (`fictitious_modes` of a model summary, `participation`), rows and
+  columns of GAF and RFA matrices (`terms` of the RFA plot), `input.surface`.
+- 1-based: mode *numbers* (`mode`, `branch.mode`, `main_participants`,
+  `flutter_mode`, state names `xi_1` ...), and DOF components 1-6 (T1-T3, R1-R3).
 """
 
 

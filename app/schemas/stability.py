@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from app.schemas.models import LawSpec
 
@@ -64,11 +64,19 @@ class FlutterQuery(BaseModel):
     )
     variation: dict[str, float] = Field(default_factory=dict, description="Variation values (others stay basic).")
     flight: Flight
-    method: Literal["state_space", "pk"] = Field("state_space", description="Eq. 14 root loci, or p-k on the tabulated GAFs (RFA-free).")
+    method: Literal["state_space", "pk"] = Field(
+        "state_space", description="Eq. 14 root loci, or p-k on the tabulated GAFs (RFA-free); "
+                                   "'state-space' and 'p-k' are accepted for the same.")
     damping: Literal["GB_ba", "GB_b"] = Field("GB_ba", description="Eq. 21 damping (default) or the basic GB_b (Eq. 15).")
     q_rtol: float = Field(1e-6, gt=0, le=1e-2, description="Relative tolerance of located crossings.")
     loop: Literal["open", "closed"] = Field("open", description="closed: the model's control system in the loop.")
     law: LawSpec | None = Field(None, description="closed loop: override the model's control law (e.g. other gains).")
+
+    @field_validator("method", mode="before")
+    @classmethod
+    def _method_spelling(cls, v: object) -> object:
+        # The path is /state-space and papers write p-k: both spellings name the same method.
+        return {"state-space": "state_space", "p-k": "pk"}.get(v, v) if isinstance(v, str) else v
 
 
 class RootLocusQuery(FlutterQuery):
@@ -81,8 +89,8 @@ class RootLocusQuery(FlutterQuery):
 class StateSpaceQuery(BaseModel):
     model_config = ConfigDict(extra="forbid")
     variation: dict[str, float] = Field(default_factory=dict)
-    dynamic_pressure: float = Field(..., ge=0, description="q")
-    velocity: float = Field(..., gt=0, description="V")
+    dynamic_pressure: float = Field(..., ge=0, description="q, the dynamic pressure, in your units.")
+    velocity: float = Field(..., gt=0, description="V, in your length/time units.")
     damping: Literal["GB_ba", "GB_b"] = "GB_ba"
     format: Literal["json", "npz"] = "json"
     loop: Literal["none", "open", "closed"] = Field(

@@ -55,6 +55,10 @@ def _matrices(entry: CachedModel, vals: np.ndarray, damping: str):  # noqa: ANN2
     return structural_matrices(sol, np.asarray(entry.reduced.GB_b), damping)
 
 
+METHOD_NAMES = {"state-space": "state_space", "closed-loop state-space": "state_space", "p-k": "pk"}
+"""The numerics' method names → the API's (the values of the request's ``method``)."""
+
+
 def crossing_out(c, branch_hz: bool = True) -> dict[str, Any]:  # noqa: ANN001
     part = np.asarray(c.participation, dtype=float)
     top = np.argsort(part)[::-1][: min(4, part.size)]
@@ -77,7 +81,7 @@ def crossing_out(c, branch_hz: bool = True) -> dict[str, Any]:  # noqa: ANN001
         "participation": part.tolist(),
         "main_participants": [int(i) + 1 for i in top if part[i] > 0.1],
         "valid": bool(c.valid),
-        "method": c.method,
+        "method": METHOD_NAMES.get(c.method, c.method),
         "q_rtol": float(c.q_rtol),
     }
 
