@@ -80,42 +80,39 @@ def collect_blobs(ctx: Context, shas: set[str]) -> list[str]:
     return removed
 
 
-def delete_structure(ctx: Context, tenant_id: str, structure_id: str) -> None:
+def _delete_upload(ctx: Context, tenant_id: str, cls: type, object_id: str, what: str, field: str,
+                   users, blobs) -> None:  # noqa: ANN001
+    """Delete an uploaded object unless ``users(session, row)`` names models; then collect ``blobs(row)``."""
     with ctx.db.session() as s:
-        row = _own(s, Structure, tenant_id, structure_id, "structure", "structure_id")
-        users = list(s.scalars(select(Model.id).where(Model.structure_id == structure_id).order_by(Model.created_at)))
-        _refuse("structure", structure_id, "structure_id", users)
-        shas = {row.mass_sha256, row.stiffness_sha256, row.labels_sha256}
+        row = _own(s, cls, tenant_id, object_id, what, field)
+        _refuse(what, object_id, field, users(s, row))
+        shas = set(blobs(row))
         s.delete(row)
     collect_blobs(ctx, shas)
+
+
+def _built_from(column):  # noqa: ANN001, ANN202
+    return lambda s, row: list(s.scalars(select(Model.id).where(column == row.id).order_by(Model.created_at, Model.id)))
+
+
+def delete_structure(ctx: Context, tenant_id: str, structure_id: str) -> None:
+    _delete_upload(ctx, tenant_id, Structure, structure_id, "structure", "structure_id", _built_from(Model.structure_id),
+                   lambda row: (row.mass_sha256, row.stiffness_sha256, row.labels_sha256))
 
 
 def delete_matrix(ctx: Context, tenant_id: str, matrix_id: str) -> None:
-    with ctx.db.session() as s:
-        row = _own(s, Matrix, tenant_id, matrix_id, "matrix", "matrix_id")
-        _refuse("matrix", matrix_id, "matrix_id", _models_naming(s, tenant_id, _uses_matrix(matrix_id)))
-        shas = {row.sha256}
-        s.delete(row)
-    collect_blobs(ctx, shas)
+    _delete_upload(ctx, tenant_id, Matrix, matrix_id, "matrix", "matrix_id",
+                   lambda s, row: _models_naming(s, tenant_id, _uses_matrix(row.id)), lambda row: (row.sha256,))
 
 
 def delete_aero(ctx: Context, tenant_id: str, aero_id: str) -> None:
-    with ctx.db.session() as s:
-        row = _own(s, AeroDataset, tenant_id, aero_id, "aero dataset", "aero_id")
-        _refuse("aero dataset", aero_id, "aero_id", _models_naming(s, tenant_id, _uses_aero(aero_id)))
-        shas = {row.sha256}
-        s.delete(row)
-    collect_blobs(ctx, shas)
+    _delete_upload(ctx, tenant_id, AeroDataset, aero_id, "aero dataset", "aero_id",
+                   lambda s, row: _models_naming(s, tenant_id, _uses_aero(row.id)), lambda row: (row.sha256,))
 
 
 def delete_modal_basis(ctx: Context, tenant_id: str, basis_id: str) -> None:
-    with ctx.db.session() as s:
-        row = _own(s, ModalBasis, tenant_id, basis_id, "modal basis", "modal_basis_id")
-        users = list(s.scalars(select(Model.id).where(Model.modal_basis_id == basis_id).order_by(Model.created_at)))
-        _refuse("modal basis", basis_id, "modal_basis_id", users)
-        shas = {row.sha256}
-        s.delete(row)
-    collect_blobs(ctx, shas)
+    _delete_upload(ctx, tenant_id, ModalBasis, basis_id, "modal basis", "modal_basis_id",
+                   _built_from(Model.modal_basis_id), lambda row: (row.sha256,))
 
 
 def delete_model(ctx: Context, tenant_id: str, model_id: str) -> None:
