@@ -1,11 +1,14 @@
 """Every answer of the live service matches the schema the live /openapi.json declares for it.
 
 Each operation is driven through the HTTP layer on a tenant seeded with the
-bundled example as ``./scripts/serve`` seeds it (app.examples.seed): its documented request examples in every
-output format, an unknown identifier (404), a wrong key (401) and an invalid
-input (422).  Each answer's body is validated with a JSON Schema validator
-against the schema declared for its status and media type; files (CSV, SVG,
-PNG, .npz) are checked for their signature.
+bundled example as ``./scripts/serve`` seeds it (app.examples.seed): its
+documented request examples in every output format, an unknown identifier
+(404), a wrong key (401), an invalid input (422), a wrong Content-Type (415),
+and last the deletions and the cancel.  Each answer's body is validated with a
+JSON Schema validator against the schema declared for its status and media
+type (formats included: timestamps carry their zone); files (CSV, SVG, PNG,
+.npz) are checked for their signature.  The documented examples validate
+against the same schemas.
 """
 
 from __future__ import annotations
@@ -103,7 +106,9 @@ class Checker:
             return
         self.seen.add((name, code, media_type))
         if media_type in ("application/json", PROBLEM):
-            validator = jsonschema_rs.validator_for({**media["schema"], "components": self.doc["components"]})
+            # Formats too: a date-time without a zone (RFC 3339) is an error.
+            validator = jsonschema_rs.validator_for({**media["schema"], "components": self.doc["components"]},
+                                                    validate_formats=True)
             errors = [str(e).split("\n")[0] for e in validator.iter_errors(r.json())]
             if errors:
                 self.failures.append(f"{name} {code}: {errors[:3]}")
@@ -220,3 +225,27 @@ def test_every_answer_validates_against_its_declared_schema(client, ctx) -> None
                 if c.startswith("2") for t in (r.get("content") or {"": None})}
     assert not declared - checker.seen, sorted(declared - checker.seen)
     assert {c for _, c, _ in checker.seen} >= {"200", "201", "202", "204", "401", "404", "409", "415", "422"}
+
+
+def test_documented_examples_validate_against_their_schemas(client) -> None:  # noqa: ANN001
+    doc = client.get("/openapi.json").json()
+    failures, checked = [], 0
+
+    def check(where: str, schema: dict[str, Any], value: Any) -> None:
+        nonlocal checked
+        validator = jsonschema_rs.validator_for({**schema, "components": doc["components"]}, validate_formats=True)
+        errors = [str(e).split("\n")[0] for e in validator.iter_errors(value)]
+        checked += 1
+        if errors:
+            failures.append(f"{where}: {errors[:3]}")
+
+    for method, path, op in _operations(doc):
+        body = op.get("requestBody", {}).get("content", {}).get("application/json")
+        for name, ex in (body or {}).get("examples", {}).items():
+            check(f"{method} {path} request {name}", body["schema"], ex["value"])
+        for code, r in op["responses"].items():
+            for media_type, media in r.get("content", {}).items():
+                if media_type in ("application/json", PROBLEM) and "example" in media and "schema" in media:
+                    check(f"{method} {path} {code} {media_type}", media["schema"], media["example"])
+    assert not failures, "\n".join(failures)
+    assert checked > 150

@@ -184,6 +184,7 @@ def list_jobs(
     principal: Principal = Depends(get_principal),
     ctx: Context = Depends(get_ctx),
 ) -> dict[str, Any]:
+    """The parts of a fanned-out sweep are listed only when asked for by kind (sweep_part, sweep_merge)."""
     filters = [Job.parent_id.is_(None)] if kind not in (JobKind.sweep_part, JobKind.sweep_merge) else []
     if status is not None:
         filters.append(Job.status == status.value)
