@@ -163,13 +163,15 @@ def run(clients: int = 50, duration: float = 60.0, think_ms: float = 500.0, flut
     from app.cli import load_example
     from app.db.models import Job
     from app.services.tenants import create_key, create_tenant
-    from worker.loop import run_once
 
     with deployment() as (ctx, env):
         env = {**env, "FICTUS_LOG_JSON": "false", "PYTHONPATH": str(ROOT)}
         tid = create_tenant(ctx, "load")
-        model_id = load_example(ctx, tid)
-        if run_once(ctx) != "succeeded":
+        # The seeded builds and jobs run here, before the clock starts.
+        model_id = load_example(ctx, tid, "load", run_jobs=True)
+        from app.services.models import get_model
+
+        if get_model(ctx, tid, model_id)[0].status != "ready":
             raise RuntimeError("the example model did not build")
         keys = [create_key(ctx, tid, label=f"client-{i}")[1] for i in range(clients)]
         procs: list[subprocess.Popen] = []
