@@ -9,7 +9,7 @@ import subprocess
 import sys
 import time
 
-from app.examples.seed import LOCAL_TENANT
+from app.examples.ids import LOCAL_TENANT
 from app.settings import Settings, get_settings
 
 

@@ -18,6 +18,7 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 
 from app.db.models import Job, named_ids, new_id
+from app.examples.ids import example_ids, id_scope
 from app.examples.bundled import (
     EXAMPLE_NAME,
     example_aero,
@@ -28,8 +29,6 @@ from app.examples.bundled import (
 )
 from app.examples.wing import WingStoreModel
 
-LOCAL_TENANT = "local"
-"""The tenant ``./scripts/serve`` creates and seeds; the documentation's identifiers are its objects."""
 MATRIX_NAME = "dK per unit k_theta, grid 124 to 900 (R2)"
 MODAL_BASIS_NAME = "wing FM modes at the spring ends and the tip"
 SWEEP_PARAMS: dict[str, Any] = {
@@ -40,33 +39,6 @@ SWEEP_PARAMS: dict[str, Any] = {
 """The seeded sweep job: twelve spring values, 16.45-4700 N·m/rad, with matched sea-level flutter."""
 VALIDATION_PARAMS: dict[str, Any] = {"variation": {"k_theta": 16.45}, "n_modes": 4}
 """The seeded validation job: the decoupled spring against a direct full-order solution."""
-
-KINDS = ("structure", "aero", "control_aero", "matrix", "modal_basis", "model", "build_job", "control_model",
-         "control_build_job", "sweep_job", "validation_job")
-_PREFIX = {"structure": "st", "aero": "ae", "control_aero": "ae", "matrix": "mx", "modal_basis": "mb", "model": "md",
-           "control_model": "md", "sweep_job": "job", "validation_job": "job"}
-
-
-def _scope(tenant_name: str, kind: str) -> str:
-    return f"example/{tenant_name}/{kind}"
-
-
-def example_ids(tenant_name: str) -> dict[str, str]:
-    """The identifier of each seeded object of the tenant named ``tenant_name``.
-
-    Examples
-    --------
-    >>> ids = example_ids("local")
-    >>> ids["model"].startswith("md_") and ids == example_ids("local") and ids != example_ids("other")
-    True
-    """
-    ids = {}
-    for kind, prefix in _PREFIX.items():
-        with named_ids(_scope(tenant_name, kind)):
-            ids[kind] = new_id(prefix)
-            if kind in ("model", "control_model"):  # create_model queues the build after creating the model
-                ids[kind.replace("model", "build_job")] = new_id("job")
-    return {k: ids[k] for k in KINDS}
 
 
 def spring_pattern(wing: WingStoreModel) -> sp.csr_matrix:
@@ -91,10 +63,10 @@ def _queue(ctx, tenant_id: str, tenant_name: str, kind: str, job_kind: str, mode
     from app.services import jobs as jobq
 
     with ctx.db.session() as s:
-        with named_ids(_scope(tenant_name, kind)):
+        with named_ids(id_scope(tenant_name, kind)):
             if s.get(Job, new_id("job")) is not None:
                 return
-        with named_ids(_scope(tenant_name, kind)):
+        with named_ids(id_scope(tenant_name, kind)):
             jobq.enqueue(s, tenant_id=tenant_id, kind=job_kind, model_id=model_id, params=params,
                          max_attempts=ctx.settings.max_attempts)
 
@@ -115,7 +87,7 @@ def seed_example(ctx, tenant_id: str, tenant_name: str) -> dict[str, str]:  # no
     ids: dict[str, str] = {}
 
     def scoped(kind: str):  # noqa: ANN202
-        return named_ids(_scope(tenant_name, kind))
+        return named_ids(id_scope(tenant_name, kind))
 
     with scoped("structure"):
         ids["structure"] = store_structure(ctx, tenant_id, wing.K, wing.M, labels=np.asarray(wing.dof_labels, dtype=np.int64),

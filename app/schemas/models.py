@@ -6,6 +6,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from app.schemas.examples import request_examples
 from app.schemas.responses import JobOut, ModelOut  # noqa: F401  (re-exported: the answers to these bodies)
 
 
@@ -222,21 +223,7 @@ class ModelCreate(BaseModel):
 
     model_config = ConfigDict(
         extra="forbid",
-        json_schema_extra={
-            "examples": [
-                {
-                    "structure_id": "st_...",
-                    "name": "wing+store, decoupled nominal",
-                    "n_modes": 14,
-                    "fictitious_masses": [{"sites": [{"dof": 71}], "value": 0.02}],
-                    "variations": [
-                        {"name": "k_theta", "kind": "spring", "sites": [{"dof": 71}, {"dof": 72}], "nominal": 100.0}
-                    ],
-                    "basic": {"k_theta": 2800.0},
-                    "damping": 0.01,
-                }
-            ]
-        },
+        json_schema_extra={"examples": request_examples("POST", "/v1/models")},
     )
     structure_id: str | None = Field(None, description="Build from an uploaded FE structure ...")
     modal_basis_id: str | None = Field(None, description="... or from an external fictitious-mass modal basis.")
@@ -284,12 +271,7 @@ class FrequencyQuery(BaseModel):
 
     model_config = ConfigDict(
         extra="forbid",
-        json_schema_extra={
-            "examples": [
-                {"variation": {"k_theta": 2382.0}, "mode_shape_dofs": [{"dof": 70}]},
-                {"batch": {"k_theta": [100.0, 1000.0, 10000.0]}},
-            ]
-        },
+        json_schema_extra={"examples": request_examples("POST", "/v1/models/{model_id}/frequencies")},
     )
     variation: dict[str, float] | None = Field(None, description="One case: name → value (others stay basic).")
     variations: list[dict[str, float]] | None = Field(None, description="Several cases, one dict each.")

@@ -6,6 +6,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from app.schemas.examples import request_examples
 from app.schemas.models import LawSpec
 
 
@@ -52,15 +53,7 @@ class Flight(BaseModel):
 class FlutterQuery(BaseModel):
     model_config = ConfigDict(
         extra="forbid",
-        json_schema_extra={
-            "examples": [
-                {
-                    "variation": {"k_theta": 16.45},
-                    "flight": {"condition": "nonmatched", "velocity": 30.0, "q_range": [0.0, 2000.0]},
-                    "method": "state_space",
-                }
-            ]
-        },
+        json_schema_extra={"examples": request_examples("POST", "/v1/models/{model_id}/flutter")},
     )
     variation: dict[str, float] = Field(default_factory=dict, description="Variation values (others stay basic).")
     flight: Flight

@@ -23,7 +23,7 @@ from functools import lru_cache
 from importlib import resources
 from typing import Any
 
-from app.examples.seed import LOCAL_TENANT, example_ids
+from app.examples.ids import LOCAL_TENANT, example_ids
 
 FILES = ("structures", "aero", "models", "stability", "jobs", "health")
 
@@ -108,3 +108,15 @@ def load_examples() -> dict[tuple[str, str], OperationExamples]:
                 raise ValueError(f"{key} has examples in two files")
             out[(method, path)] = _operation(d)
     return out
+
+
+def request_examples(method: str, path: str) -> list[dict[str, Any]]:
+    """The request-body examples of an operation, for the body model's own JSON Schema ``examples``.
+
+    Examples
+    --------
+    >>> request_examples("POST", "/v1/models")[0]["structure_id"] == EXAMPLE_IDS["structure"]
+    True
+    """
+    spec = load_examples()[(method, path)]
+    return [e["value"] for e in (spec.request or {}).values()]
