@@ -55,6 +55,8 @@ def test_no_declared_success_schema_is_empty_and_errors_are_problems(client) -> 
             if not code.startswith("2"):
                 continue
             assert bool(r.get("content")) == (code != "204"), (name, code)
+            if code in ("201", "202"):
+                assert "Location" in r.get("headers", {}), (name, code)
             for media_type, media in r["content"].items():
                 schema = _resolve(doc, media.get("schema") or {})
                 if not schema or (schema.get("type") == "object" and not schema.get("properties")

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 
 import numpy as np
-import pytest
 from sqlalchemy import select
 
 from app.db.models import Blob, Model
@@ -13,7 +12,6 @@ from app.services import jobs as jobq
 from tests.helpers import is_problem, npz_bytes, spring_chain, upload_structure
 from worker.loop import run_job, run_once
 
-pytestmark = pytest.mark.parametrize("db_url", ["sqlite"], indirect=True)
 
 
 def _chain_model(client, n: int = 12, k: float = 1000.0) -> tuple[str, str]:  # noqa: ANN001
