@@ -71,6 +71,17 @@ def _queue(ctx, tenant_id: str, tenant_name: str, kind: str, job_kind: str, mode
                          max_attempts=ctx.settings.max_attempts)
 
 
+def _all_present(ctx, tenant_id: str, ids: dict[str, str]) -> bool:  # noqa: ANN001
+    from app.db.models import AeroDataset, Matrix, ModalBasis, Model, Structure
+
+    kinds = {"structure": Structure, "aero": AeroDataset, "control_aero": AeroDataset, "matrix": Matrix,
+             "modal_basis": ModalBasis, "model": Model, "control_model": Model, "build_job": Job,
+             "control_build_job": Job, "sweep_job": Job, "validation_job": Job}
+    with ctx.db.session() as s:
+        rows = [s.get(cls, ids[kind]) for kind, cls in kinds.items()]
+        return all(r is not None and r.tenant_id == tenant_id for r in rows)
+
+
 def seed_example(ctx, tenant_id: str, tenant_name: str) -> dict[str, str]:  # noqa: ANN001
     """Store the bundled example for a tenant and queue its builds and jobs; returns :func:`example_ids`.
 
@@ -83,6 +94,8 @@ def seed_example(ctx, tenant_id: str, tenant_name: str) -> dict[str, str]:  # no
     from app.services.models import create_model
     from app.services.structures import store_matrix, store_structure
 
+    if _all_present(ctx, tenant_id, example_ids(tenant_name)):
+        return example_ids(tenant_name)  # a restart: nothing to compute (the GAF table takes seconds)
     wing = example_wing()
     ids: dict[str, str] = {}
 
