@@ -6,7 +6,7 @@ from typing import Any
 
 from fastapi import APIRouter, Depends, Response
 
-from app.api.deps import get_ctx, get_principal
+from app.api.deps import JSON_BODY, get_ctx, get_principal
 from app.api.openapi_docs import content
 from app.api.uploads import stored
 from app.schemas.aero_geometry import AeroGeometryCreate
@@ -18,7 +18,7 @@ from app.services.tenants import Principal
 router = APIRouter(prefix="/v1", tags=["aero"])
 
 
-@router.post("/aero-geometry", status_code=201, response_model=AeroGeometryUploaded,
+@router.post("/aero-geometry", status_code=201, response_model=AeroGeometryUploaded, dependencies=JSON_BODY,
              summary="Upload lifting-surface panels, flow and spline (DLM at build)",
              responses=content(AeroGeometryUploaded, description="The same geometry was already stored: the existing one."))
 def create_geometry(
@@ -28,6 +28,7 @@ def create_geometry(
     ctx: Context = Depends(get_ctx),
 ) -> dict[str, Any]:
     row, created = svc.store_geometry(ctx, principal.tenant_id, spec)
+    response.headers["Location"] = f"/v1/aero-geometry/{row.id}"
     return stored(response, created, svc.geometry_out(row, created))
 
 

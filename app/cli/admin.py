@@ -19,7 +19,7 @@ from pydantic import ValidationError
 from sqlalchemy.exc import SQLAlchemyError
 
 from app.errors import FictusError, NotFound
-from app.examples.seed import LOCAL_TENANT
+from app.examples.ids import LOCAL_TENANT
 from app.settings import Settings, get_settings
 
 if TYPE_CHECKING:

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from app.schemas.examples import request_examples
 from app.schemas.models import LawSpec
 
 FLIGHT_MAX = 1e50
@@ -72,19 +73,13 @@ class FlutterQuery(BaseModel):
     model_config = ConfigDict(
         extra="forbid",
         allow_inf_nan=False,
-        json_schema_extra={
-            "examples": [
-                {
-                    "variation": {"k_theta": 16.45},
-                    "flight": {"condition": "nonmatched", "velocity": 30.0, "q_range": [0.0, 2000.0]},
-                    "method": "state_space",
-                }
-            ]
-        },
+        json_schema_extra={"examples": request_examples("POST", "/v1/models/{model_id}/flutter")},
     )
     variation: dict[str, float] = Field(default_factory=dict, description="Variation values (others stay basic).")
     flight: Flight
-    method: Literal["state_space", "pk"] = Field("state_space", description="Eq. 14 root loci, or p-k on the tabulated GAFs (RFA-free).")
+    method: Literal["state_space", "pk"] = Field(
+        "state_space", description="Eq. 14 root loci, or p-k on the tabulated GAFs (RFA-free); "
+                                   "'state-space' and 'p-k' are accepted for the same.")
     damping: Literal["GB_ba", "GB_b"] = Field("GB_ba", description="Eq. 21 damping (default) or the basic GB_b (Eq. 15).")
     q_rtol: float = Field(1e-6, gt=0, le=1e-2, description="Relative tolerance of located crossings.")
     loop: Literal["open", "closed"] = Field("open", description="closed: the model's control system in the loop.")
@@ -95,6 +90,12 @@ class FlutterQuery(BaseModel):
     error_threshold: float | None = Field(
         None, gt=0, description="Estimated relative error of q above which a crossing is flagged (default: the "
         "server's flutter_error_threshold, 1 %).")
+
+    @field_validator("method", mode="before")
+    @classmethod
+    def _method_spelling(cls, v: object) -> object:
+        # The path is /state-space and papers write p-k: both spellings name the same method.
+        return {"state-space": "state_space", "p-k": "pk"}.get(v, v) if isinstance(v, str) else v
 
 
 class RootLocusQuery(FlutterQuery):
@@ -124,8 +125,8 @@ class RootLocusQuery(FlutterQuery):
 class StateSpaceQuery(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     variation: dict[str, float] = Field(default_factory=dict)
-    dynamic_pressure: float = Field(..., ge=0, le=FLIGHT_MAX, description="q")
-    velocity: Velocity = Field(..., description="V")
+    dynamic_pressure: float = Field(..., ge=0, le=FLIGHT_MAX, description="q, the dynamic pressure, in your units.")
+    velocity: Velocity = Field(..., description="V, in your length/time units.")
     damping: Literal["GB_ba", "GB_b"] = "GB_ba"
     format: Literal["json", "npz"] = "json"
     loop: Literal["none", "open", "closed"] = Field(

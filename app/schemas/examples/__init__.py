@@ -23,7 +23,7 @@ from functools import lru_cache
 from importlib import resources
 from typing import Any
 
-from app.examples.seed import LOCAL_TENANT, example_ids
+from app.examples.ids import LOCAL_TENANT, example_ids
 
 FILES = ("structures", "aero", "models", "stability", "jobs", "health")
 
@@ -50,8 +50,8 @@ class OperationExamples:
     matches ``success``); ``form``: multipart field values, files named by
     their file name, with ``files`` giving each file part's content type;
     ``success``: media type → example of the success response;
-    ``errors``: status → (description, problem detail, field) of typical
-    errors beyond the generic 401/404/422; ``extra``: further documented
+    ``errors``: status → (description, problem detail, field[, further
+    problem members]) of typical errors beyond the generic 401/404/422; ``extra``: further documented
     responses, status → (description, JSON example); ``path_params``: path
     parameters other than :data:`PATH_PARAMETERS` (e.g. a model with a
     control system); ``invalid``: (field, detail) of the typical 422.
@@ -61,7 +61,7 @@ class OperationExamples:
     request: dict[str, dict[str, Any]] | None = None
     form: dict[str, Any] | None = None
     files: dict[str, str] = field(default_factory=dict)
-    errors: dict[int, tuple[str, str, str | None]] = field(default_factory=dict)
+    errors: dict[int, tuple[Any, ...]] = field(default_factory=dict)
     extra: dict[int, tuple[str, Any]] = field(default_factory=dict)
     drop_media: tuple[str, ...] = ()
     path_params: dict[str, str] = field(default_factory=dict)
@@ -109,3 +109,15 @@ def load_examples() -> dict[tuple[str, str], OperationExamples]:
                 raise ValueError(f"{key} has examples in two files")
             out[(method, path)] = _operation(d)
     return out
+
+
+def request_examples(method: str, path: str) -> list[dict[str, Any]]:
+    """The request-body examples of an operation, for the body model's own JSON Schema ``examples``.
+
+    Examples
+    --------
+    >>> request_examples("POST", "/v1/models")[0]["structure_id"] == EXAMPLE_IDS["structure"]
+    True
+    """
+    spec = load_examples()[(method, path)]
+    return [e["value"] for e in (spec.request or {}).values()]
