@@ -11,8 +11,19 @@ from fastapi import APIRouter, Depends, Header, Query, Response
 
 from app.api.deps import get_ctx, get_principal
 from app.api.models import enqueue_once
+from app.api.openapi_docs import content
 from app.errors import InvalidInput
-from app.schemas.models import JobOut
+from app.schemas.monte_carlo import MonteCarloQuery
+from app.schemas.responses import (
+    FlutterResult,
+    FrequencyResponseResult,
+    JobOut,
+    RfaResult,
+    RootLocusResult,
+    StateSpaceResult,
+    SweepResult,
+    TimeResponseResult,
+)
 from app.schemas.stability import (
     FlutterQuery,
     FrequencyResponseQuery,
@@ -51,13 +62,14 @@ def _json(out: Any) -> Response:
     return Response(orjson.dumps(out, option=orjson.OPT_SERIALIZE_NUMPY), media_type="application/json")
 
 
-@router.post("/models/{model_id}/flutter", summary="Flutter and divergence crossings of an actual case")
+@router.post("/models/{model_id}/flutter", summary="Flutter and divergence crossings of an actual case",
+             responses=content(FlutterResult))
 def flutter(model_id: str, body: FlutterQuery, principal: Principal = Depends(get_principal), ctx: Context = Depends(get_ctx)) -> Response:
     return _json(heavy(ctx, lambda: svc.flutter(ctx, principal.tenant_id, model_id, body)))
 
 
 @router.post("/models/{model_id}/root-locus", summary="Tracked root-locus branches vs q (JSON, SVG or PNG)",
-             responses={200: {"content": {"application/json": {}, "image/svg+xml": {}, "image/png": {}}}})
+             responses=content(RootLocusResult, "image/svg+xml", "image/png"))
 def root_locus(model_id: str, body: RootLocusQuery, principal: Principal = Depends(get_principal), ctx: Context = Depends(get_ctx)) -> Response:
     out = heavy(ctx, lambda: svc.root_locus(ctx, principal.tenant_id, model_id, body))
     if isinstance(out, bytes):
@@ -66,7 +78,7 @@ def root_locus(model_id: str, body: RootLocusQuery, principal: Principal = Depen
 
 
 @router.post("/models/{model_id}/state-space", summary="Eq. 14 system matrix A (and B) at (q, V)",
-             responses={200: {"content": {"application/json": {}, "application/x-npz": {}}}})
+             responses=content(StateSpaceResult, "application/x-npz"))
 def state_space(model_id: str, body: StateSpaceQuery, principal: Principal = Depends(get_principal), ctx: Context = Depends(get_ctx)) -> Response:
     out = heavy(ctx, lambda: svc.state_space(ctx, principal.tenant_id, model_id, body))
     if isinstance(out, bytes):
@@ -75,7 +87,7 @@ def state_space(model_id: str, body: StateSpaceQuery, principal: Principal = Dep
 
 
 @router.post("/models/{model_id}/frequency-response", summary="Open-loop responses, commands/gusts → sensors, and loop margins",
-             responses={200: {"content": {"application/json": {}, "image/svg+xml": {}, "image/png": {}}}})
+             responses=content(FrequencyResponseResult, "image/svg+xml", "image/png"))
 def frequency_response(model_id: str, body: FrequencyResponseQuery, principal: Principal = Depends(get_principal),
                        ctx: Context = Depends(get_ctx)) -> Response:
     out = heavy(ctx, lambda: svc.frequency_response(ctx, principal.tenant_id, model_id, body))
@@ -83,7 +95,7 @@ def frequency_response(model_id: str, body: FrequencyResponseQuery, principal: P
 
 
 @router.post("/models/{model_id}/time-response", summary="Response to a command step or a discrete gust",
-             responses={200: {"content": {"application/json": {}, "image/svg+xml": {}, "image/png": {}}}})
+             responses=content(TimeResponseResult, "image/svg+xml", "image/png"))
 def time_response(model_id: str, body: TimeResponseQuery, principal: Principal = Depends(get_principal),
                   ctx: Context = Depends(get_ctx)) -> Response:
     out = heavy(ctx, lambda: svc.time_response(ctx, principal.tenant_id, model_id, body))
@@ -99,7 +111,8 @@ def _render_sweep(result: dict[str, Any], fmt: str) -> Response:
 
 
 @router.post("/models/{model_id}/sweeps", summary="Frequencies and flutter over a 1-D or 2-D grid of variation values",
-             responses={200: {"content": {"application/json": {}, "text/csv": {}, "image/svg+xml": {}, "image/png": {}}}, 413: {"description": "Too many points: submit a sweep job."}})
+             responses={**content(SweepResult, "text/csv", "image/svg+xml", "image/png"),
+                        413: {"description": "Too many points: submit a sweep job."}})
 def sweep(model_id: str, body: SweepQuery, principal: Principal = Depends(get_principal), ctx: Context = Depends(get_ctx)) -> Response:
     return _render_sweep(heavy(ctx, lambda: svc.sweep(ctx, principal.tenant_id, model_id, body)), body.format)
 
@@ -120,7 +133,36 @@ def sweep_job(
                         f"POST /v1/models/{model_id}/sweep-jobs")
 
 
-@router.get("/jobs/{job_id}/download", summary="A sweep job's result as JSON, CSV, SVG or PNG")
+@router.post("/models/{model_id}/monte-carlo", status_code=202, response_model=JobOut,
+             summary="Probabilistic flutter: q_F and f_F distributions over random structural variations (a job)")
+def monte_carlo_job(
+    model_id: str,
+    body: MonteCarloQuery,
+    idempotency_key: Annotated[str | None, Header(description="Retries with the same key return the same job.")] = None,
+    principal: Principal = Depends(get_principal),
+    ctx: Context = Depends(get_ctx),
+) -> JobOut:
+    """Queue a Monte-Carlo flutter job; its samples spread over workers in parts like a sweep job's.
+
+    The result holds quantiles and a histogram of the flutter, divergence and
+    instability (the lower of the two) dynamic pressures, the flutter
+    frequency, and with ``q_limit`` the probability of an instability below
+    it with a confidence interval.  ``GET /v1/jobs/{job_id}/download?format=csv``
+    gives every sample.
+    """
+    from app.services.sweep_jobs import monte_carlo_values
+
+    entry = load_reduced(ctx, principal.tenant_id, model_id)
+    svc._need_aero(entry)
+    check = body.model_copy(update={"n_samples": 16})
+    monte_carlo_values(entry, check)      # names, correlation and covariance checked before queueing
+    return enqueue_once(ctx, principal.tenant_id, "monte_carlo", model_id, body.model_dump(mode="json"),
+                        idempotency_key, f"POST /v1/models/{model_id}/monte-carlo")
+
+
+@router.get("/jobs/{job_id}/download",
+            summary="A sweep job's result as JSON, CSV, SVG or PNG; a Monte-Carlo job's samples as CSV",
+            responses=content(SweepResult, "text/csv", "image/svg+xml", "image/png"))
 def download(
     job_id: str,
     format: Annotated[str, Query(pattern="^(json|csv|svg|png)$")] = "json",
@@ -133,11 +175,18 @@ def download(
         job = jobq.get_job(s, principal.tenant_id, job_id)
         if job is None:
             raise NotFound(f"job {job_id} not found", field="job_id")
-        if job.kind != "sweep":
-            raise InvalidInput("only sweep jobs have downloadable results", field="job_id")
+        if job.kind not in ("sweep", "monte_carlo"):
+            raise InvalidInput("only sweep and Monte-Carlo jobs have downloadable results", field="job_id")
         if job.status != "succeeded":
             raise Conflict(f"job {job_id} is {job.status}", field="job_id")
-        result = job.result
+        result, kind, sha = job.result, job.kind, job.result_sha256
+    if kind == "monte_carlo":
+        from app.services.sweep_jobs import monte_carlo_csv
+
+        if format != "csv":
+            raise InvalidInput("a Monte-Carlo job's samples download as format=csv; its summary is the job's "
+                               "result (GET /v1/jobs/{job_id})", field="format")
+        return Response(heavy(ctx, lambda: monte_carlo_csv(result, ctx.blobs.get_arrays(sha))), media_type=MEDIA["csv"])
     if format == "json":
         return _json(result)
     key = (principal.tenant_id, job_id, format)
@@ -149,7 +198,7 @@ def download(
 
 
 @router.get("/models/{model_id}/rfa", summary="The fitted Eq. 13 matrices (JSON or .npz) and fit diagnostics",
-            responses={200: {"content": {"application/json": {}, "application/x-npz": {}}}})
+            responses=content(RfaResult, "application/x-npz"))
 def rfa(
     model_id: str,
     format: Annotated[str, Query(pattern="^(json|npz)$")] = "json",
@@ -174,10 +223,10 @@ def rfa(
 
 
 @router.get("/models/{model_id}/rfa/plot", summary="Tabulated vs fitted GAF terms (SVG or PNG)",
-            responses={200: {"content": {"image/svg+xml": {}, "image/png": {}}}})
+            responses=content(None, "image/svg+xml", "image/png"))
 def rfa_plot(
     model_id: str,
-    terms: Annotated[str, Query(description="Terms as 'i,j;i,j' (0-based row,column).", pattern=r"^\d+,\d+(;\d+,\d+)*$")] = "0,0",
+    terms: Annotated[str, Query(description="Terms as 'i,j;i,j' (0-based row,column, as the Q_b arrays of GET .../rfa); subplot titles use the same indices, Q[0,0] for 0,0.", pattern=r"^\d+,\d+(;\d+,\d+)*$")] = "0,0",
     format: Annotated[str, Query(pattern="^(svg|png)$")] = "svg",
     principal: Principal = Depends(get_principal),
     ctx: Context = Depends(get_ctx),

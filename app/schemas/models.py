@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-from datetime import datetime
 from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from app.schemas.responses import JobOut, ModelOut  # noqa: F401  (re-exported: the answers to these bodies)
 
 
 class DofRef(BaseModel):
@@ -253,7 +254,7 @@ class ModelCreate(BaseModel):
     )
     damping: float | list[float] = Field(0.01, description="Modal damping ratio ζ (scalar or one per mode).")
     error_threshold: float | None = Field(None, gt=0, description="Relative residual above which a mode is flagged.")
-    backend: Literal["auto", "pardiso", "splu"] = "auto"
+    backend: Literal["auto", "pardiso", "cholmod", "splu"] = "auto"
     aero: AeroSpec | None = Field(None, description="Unsteady aerodynamics: projected to the basic modes (Eq. 12) and fitted (Eq. 13).")
     control: ControlSpec | None = Field(None, description="Actuators, sensors and control law for closed-loop queries.")
 
@@ -281,36 +282,6 @@ class ModelCreate(BaseModel):
         elif not 0 <= self.damping < 1:
             raise ValueError("damping: the modal damping ratio must be in [0, 1)")
         return self
-
-
-class JobOut(BaseModel):
-    id: str
-    kind: str
-    status: str
-    attempt: int
-    max_attempts: int
-    progress_stage: str | None
-    progress_percent: float
-    error: str | None
-    model_id: str | None
-    result: dict[str, Any] | None = None
-    created_at: datetime
-    started_at: datetime | None
-    finished_at: datetime | None
-
-
-class ModelOut(BaseModel):
-    id: str
-    name: str | None
-    structure_id: str | None
-    modal_basis_id: str | None = None
-    status: str
-    build_version: int
-    definition: dict[str, Any]
-    summary: dict[str, Any] | None
-    error: str | None
-    job: JobOut | None = None
-    created_at: datetime
 
 
 class FrequencyQuery(BaseModel):

@@ -25,6 +25,7 @@ from typing import Any
 
 from sqlalchemy import and_, or_, select, update
 from sqlalchemy.orm import Session
+from sqlalchemy.sql.elements import ColumnElement
 
 from app.db.models import Job, Model, new_id, utcnow
 from app.services.context import Context
@@ -32,7 +33,8 @@ from app.services.context import Context
 TERMINAL = ("succeeded", "failed", "cancelled")
 
 #: Priorities by job kind (lower runs first).
-PRIORITY = {"build": 10, "validate": 20, "sweep_merge": 30, "sweep": 40, "sweep_part": 50}
+PRIORITY = {"build": 10, "validate": 20, "sweep_merge": 30, "monte_carlo_merge": 30, "sweep": 40, "monte_carlo": 40,
+            "sweep_part": 50, "monte_carlo_part": 50}
 
 
 class Cancelled(Exception):
@@ -97,7 +99,7 @@ def _give_up(s: Session, job: Job, reason: str, now: datetime) -> None:
             model.error = reason
 
 
-def _runnable(now: datetime):  # noqa: ANN202
+def _runnable(now: datetime) -> ColumnElement[bool]:
     return or_(Job.status == "queued",
                and_(Job.status == "running", Job.lease_token.is_not(None), Job.lease_expires_at < now))
 

@@ -10,7 +10,8 @@ from __future__ import annotations
 import io
 import math
 import re
-from typing import Any
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -33,6 +34,14 @@ from app.services.queries import (
     solve_frequencies,
     values_matrix,
 )
+
+if TYPE_CHECKING:
+    from app.numerics.control.blocks import ControlLaw
+    from app.numerics.stability import Crossing, FlutterResult
+    from app.numerics.statespace import AeroelasticSystem
+    from app.schemas.models import LawSpec, SensorSpec
+
+Progress = Callable[[str, float], None]
 
 MAX_SYNC_FLUTTER_POINTS = 400
 
@@ -57,14 +66,15 @@ def _flight_kwargs(f: Flight) -> dict[str, Any]:
     return kw
 
 
-def _matrices(entry: CachedModel, vals: np.ndarray, damping: str, field: str = "variation"):  # noqa: ANN202
+def _matrices(entry: CachedModel, vals: np.ndarray, damping: str,
+              field: str = "variation") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     from app.numerics.aeroelastic import structural_matrices
 
     sol = solve_checked(entry, vals, field)
     return structural_matrices(sol, np.asarray(entry.reduced.GB_b), damping)
 
 
-def crossing_out(c, branch_hz: bool = True) -> dict[str, Any]:  # noqa: ANN001
+def crossing_out(c: Crossing, branch_hz: bool = True) -> dict[str, Any]:
     part = np.asarray(c.participation, dtype=float)
     top = np.argsort(part)[::-1][: min(4, part.size)]
     return {
@@ -91,7 +101,7 @@ def crossing_out(c, branch_hz: bool = True) -> dict[str, Any]:  # noqa: ANN001
     }
 
 
-def _system(entry: CachedModel, vals: np.ndarray, damping: str):  # noqa: ANN202
+def _system(entry: CachedModel, vals: np.ndarray, damping: str) -> AeroelasticSystem:
     """Eq. 14 of one actual case: GM_ba, GB_ba (or GB_b), GK_ba with the basic system's RFA."""
     from app.numerics.statespace import AeroelasticSystem
 
@@ -105,7 +115,7 @@ def _need_control(entry: CachedModel) -> None:
         raise Conflict("this model has no control system; define it with a 'control' section", field="loop")
 
 
-def _law(entry: CachedModel, spec, values: np.ndarray | None = None):  # noqa: ANN001, ANN202
+def _law(entry: CachedModel, spec: LawSpec | None, values: np.ndarray | None = None) -> ControlLaw:
     """The query's law, or the model's; a gain schedule is evaluated at the case's values."""
     from app.schemas.models import LawSpec
     from app.services.control import build_law
@@ -120,7 +130,7 @@ def _law(entry: CachedModel, spec, values: np.ndarray | None = None):  # noqa: A
                      values=values if values is not None else entry.basic)
 
 
-def _sweep_laws(entry: CachedModel, spec, vals: np.ndarray):  # noqa: ANN001, ANN202
+def _sweep_laws(entry: CachedModel, spec: LawSpec | None, vals: np.ndarray) -> ControlLaw | list[ControlLaw]:
     """One law for the whole sweep, or one per point when the law is scheduled on variation values."""
     from app.schemas.models import LawSpec
 
@@ -131,7 +141,7 @@ def _sweep_laws(entry: CachedModel, spec, vals: np.ndarray):  # noqa: ANN001, AN
     return [_law(entry, spec, v) for v in vals]
 
 
-def _solve_flutter(entry: CachedModel, body: FlutterQuery, vals: np.ndarray):  # noqa: ANN202
+def _solve_flutter(entry: CachedModel, body: FlutterQuery, vals: np.ndarray) -> FlutterResult:
     from app.numerics.control import closed_loop_flutter
     from app.numerics.stability import flutter_search, pk_flutter
 
@@ -159,6 +169,10 @@ def flutter(ctx: Context, tenant_id: str, model_id: str, body: FlutterQuery) -> 
     vals = values_matrix(entry, variation=body.variation)
     res = _solve_flutter(entry, body, vals)
     crossings = [crossing_out(c) for c in res.crossings]
+    if body.loop == "open":
+        from app.services.stability_plots import name_divergence
+
+        name_divergence(entry, vals, body.damping, crossings)
     first_f = next((c for c in crossings if c["type"] == "flutter" and c["direction"] == "destabilizing"), None)
     first_d = next((c for c in crossings if c["type"] == "divergence" and c["direction"] == "destabilizing"), None)
     return {
@@ -185,6 +199,10 @@ def root_locus(ctx: Context, tenant_id: str, model_id: str, body: RootLocusQuery
     if body.method != "state_space":
         raise InvalidInput("root loci come from the state-space model; use method 'state_space'", field="method")
     vals = values_matrix(entry, variation=body.variation)
+    if body.format != "json":
+        from app.services.stability_plots import draw_locus
+
+        return draw_locus(ctx, tenant_id, model_id, entry, body, vals, (body.plot,))[body.plot]
     try:
         if body.loop == "closed":
             locus = _solve_flutter(entry, body, vals).root_locus
@@ -205,23 +223,14 @@ def root_locus(ctx: Context, tenant_id: str, model_id: str, body: RootLocusQuery
             "frequency_hz": locus.freq_hz[:, i].tolist(),
             "damping_ratio": locus.damping[:, i].tolist(),
         })
-    if body.format == "json":
-        return {
-            "model_id": model_id,
-            "variation": dict(zip(entry.names, vals[0].tolist())),
-            "dynamic_pressure": locus.q.tolist(),
-            "velocity": np.broadcast_to(locus.V, locus.q.shape).tolist(),
-            "branches": branches,
-            "unresolved_steps": int(locus.unresolved_steps),
-        }
-    from app import plots
-
-    labels = [str(b["mode"]) if b["mode"] is not None else "lag" for b in branches]
-    if body.plot == "root_locus":
-        return plots.root_locus_plot(locus.q, locus.roots[:, idx], branch_labels=labels, symbol_every=body.symbol_every,
-                                     fmt=body.format)
-    return plots.vg_plot(locus.q, locus.freq_hz[:, idx], locus.damping[:, idx], xlabel="q", branch_labels=labels,
-                         fmt=body.format)
+    return {
+        "model_id": model_id,
+        "variation": dict(zip(entry.names, vals[0].tolist())),
+        "dynamic_pressure": locus.q.tolist(),
+        "velocity": np.broadcast_to(locus.V, locus.q.shape).tolist(),
+        "branches": branches,
+        "unresolved_steps": int(locus.unresolved_steps),
+    }
 
 
 def state_space(ctx: Context, tenant_id: str, model_id: str, body: StateSpaceQuery) -> dict[str, Any] | bytes:
@@ -348,7 +357,7 @@ def sweep_grid(entry: CachedModel, body: SweepQuery) -> tuple[list[str], np.ndar
 
 
 def sweep(ctx: Context, tenant_id: str, model_id: str, body: SweepQuery, *, synchronous: bool = True,
-          progress=None) -> dict[str, Any]:  # noqa: ANN001
+          progress: Progress | None = None) -> dict[str, Any]:
     """Frequencies and flutter over a one- or two-parameter grid, vectorized over points."""
     entry = load_reduced(ctx, tenant_id, model_id)
     if body.flutter is not None:
@@ -356,18 +365,50 @@ def sweep(ctx: Context, tenant_id: str, model_id: str, body: SweepQuery, *, sync
     check_sweep(ctx, entry, body, model_id, synchronous=synchronous)
     names, vals, shape = sweep_grid(entry, body)
     out: dict[str, Any] = {"model_id": model_id, "parameters": names, "shape": list(shape), "values": vals.tolist(),
-                           "all_parameters": entry.names}
-    if body.frequencies:
-        sol = solve_frequencies(entry, vals, "parameters")
-        m = sol["omega_a"].shape[1] if body.n_modes is None else min(body.n_modes, sol["omega_a"].shape[1])
-        out["frequency_hz"] = (sol["omega_a"][:, :m] / (2 * np.pi)).tolist()
-        out["flagged"] = sol["flagged"][:, :m].tolist()
-    if body.flutter is not None:
-        out.update(_sweep_flutter(entry, body.flutter, vals, progress, workers=ctx.settings.sweep_threads or None))
+                           "all_parameters": entry.names, "units": _model_units(ctx, tenant_id, model_id, entry)}
+    out.update(sweep_points_json(sweep_points(ctx, entry, vals, frequencies=body.frequencies, n_modes=body.n_modes,
+                                              flutter=body.flutter, progress=progress)))
     return out
 
 
-def _sweep_flutter(entry: CachedModel, fq: FlutterQuery, vals: np.ndarray, progress=None,  # noqa: ANN001
+def sweep_points(ctx: Context, entry: CachedModel, vals: np.ndarray, *, frequencies: bool = True,
+                 n_modes: int | None = None, flutter: FlutterQuery | None = None,
+                 progress=None) -> dict[str, np.ndarray]:  # noqa: ANN001
+    """The per-point answers of a sweep on the rows ``vals`` of its grid, as arrays.
+
+    Each row's answer depends on that row alone, so a sweep split into parts
+    (:mod:`app.services.sweep_jobs`) and concatenated equals the sweep in one piece.
+    Keys: ``frequency_hz``, ``flagged`` (rows x modes) when frequencies are asked;
+    ``q_F``, ``f_F_hz``, ``mode``, ``q_D`` when flutter is.
+    """
+    out: dict[str, np.ndarray] = {}
+    if frequencies:
+        sol = solve_frequencies(entry, vals, "parameters")
+        m = sol["omega_a"].shape[1] if n_modes is None else min(n_modes, sol["omega_a"].shape[1])
+        out["frequency_hz"] = sol["omega_a"][:, :m] / (2 * np.pi)
+        out["flagged"] = sol["flagged"][:, :m]
+    if flutter is not None:
+        _need_aero(entry)
+        out.update(_sweep_flutter(entry, flutter, vals, progress, workers=ctx.settings.sweep_threads or None))
+    return out
+
+
+def sweep_points_json(points: dict[str, np.ndarray]) -> dict[str, Any]:
+    """The JSON fields of a sweep result from :func:`sweep_points` arrays (non-finite values as null)."""
+    nan = lambda a: [None if not np.isfinite(x) else float(x) for x in a]  # noqa: E731
+    out: dict[str, Any] = {}
+    if "frequency_hz" in points:
+        out["frequency_hz"] = points["frequency_hz"].tolist()
+        out["flagged"] = points["flagged"].tolist()
+    if "q_F" in points:
+        out["flutter_dynamic_pressure"] = nan(points["q_F"])
+        out["flutter_frequency_hz"] = nan(points["f_F_hz"])
+        out["flutter_mode"] = [int(x) if x >= 0 else None for x in points["mode"]]
+        out["divergence_dynamic_pressure"] = nan(points["q_D"])
+    return out
+
+
+def _sweep_flutter(entry: CachedModel, fq: FlutterQuery, vals: np.ndarray, progress: Progress | None = None,
                    workers: int | None = None) -> dict[str, Any]:
     from app.numerics import stability as fl
 
@@ -409,13 +450,8 @@ def _sweep_flutter(entry: CachedModel, fq: FlutterQuery, vals: np.ndarray, progr
                 q_D[i] = d.q
             if progress is not None and i % 10 == 0:
                 progress("sweep", 5.0 + 90.0 * i / n)
-    nan = lambda a: [None if not np.isfinite(x) else float(x) for x in a]  # noqa: E731
-    return {
-        "flutter_dynamic_pressure": nan(q_F),
-        "flutter_frequency_hz": nan(w_F / (2 * np.pi)),
-        "flutter_mode": [int(x) if x >= 0 else None for x in mode],
-        "divergence_dynamic_pressure": nan(q_D),
-    }
+    return {"q_F": np.asarray(q_F, dtype=float), "f_F_hz": np.asarray(w_F, dtype=float) / (2 * np.pi),
+            "mode": np.asarray(mode, dtype=np.int64), "q_D": np.asarray(q_D, dtype=float)}
 
 
 def sweep_csv(result: dict[str, Any]) -> bytes:
@@ -442,30 +478,16 @@ def sweep_csv(result: dict[str, Any]) -> bytes:
 
 
 def sweep_plot(result: dict[str, Any], fmt: str) -> bytes:
-    from app import plots
+    """The plot of a sweep result (see :func:`app.services.stability_plots.sweep_plot`)."""
+    from app.services import stability_plots
 
-    names = result["parameters"]
-    idx = [result["all_parameters"].index(n) for n in names]
-    vals = np.asarray(result["values"], dtype=float)
-    shape = tuple(result["shape"])
-    has_fl = "flutter_dynamic_pressure" in result
-    qf = np.array([np.nan if x is None else x for x in result.get("flutter_dynamic_pressure", [])], dtype=float)
-    if len(names) == 1:
-        p = vals[:, idx[0]]
-        # Stiffness studies span decades (the paper's -97 %...+2000 %): log axis when positive and wide.
-        log_x = bool((p > 0).all() and p.max() / p.min() > 20)
-        if has_fl:
-            wf = np.array([np.nan if x is None else x for x in result["flutter_frequency_hz"]], dtype=float)
-            return plots.flutter_boundary_plot(p, qf, omega_F_hz=wf, parameter_name=names[0], log_x=log_x, fmt=fmt)
-        return plots.frequencies_vs_parameter_plot(p, np.asarray(result["frequency_hz"]), parameter_name=names[0],
-                                                   log_x=log_x, fmt=fmt)
-    p1 = vals[:, idx[0]].reshape(shape)[:, 0]
-    p2 = vals[:, idx[1]].reshape(shape)[0, :]
-    if has_fl:
-        Z, zl = qf.reshape(shape), "flutter q"
-    else:
-        Z, zl = np.asarray(result["frequency_hz"])[:, 0].reshape(shape), "f1 (Hz)"
-    return plots.sweep_2d_plot(p1, p2, Z, names=names, zlabel=zl, fmt=fmt)
+    return stability_plots.sweep_plot(result, fmt)
+
+
+def _model_units(ctx: Context, tenant_id: str, model_id: str, entry: CachedModel) -> dict[str, Any]:
+    from app.services.stability_plots import model_units
+
+    return model_units(ctx, tenant_id, model_id, entry)
 
 
 def _state_space_loop(entry: CachedModel, body: StateSpaceQuery, vals: np.ndarray) -> dict[str, Any] | bytes:
@@ -540,7 +562,8 @@ def frequency_response(ctx: Context, tenant_id: str, model_id: str, body: Freque
 
         cols = [(i, j) for i in range(H.shape[1]) for j in range(len(acts))]
         labels = [f"{names_y[i]}/{names_u[j]}" for i, j in cols]
-        return plots.bode_plot(omega, np.stack([H[:, i, j] for i, j in cols], axis=1), labels=labels, fmt=body.format)
+        return plots.bode_plot(omega, np.stack([H[:, i, j] for i, j in cols], axis=1), labels=labels,
+                               loop=L if margins is not None else None, margins=margins, fmt=body.format)
     return {"variation": dict(zip(entry.names, vals[0].tolist())), "omega_rad_s": omega, "outputs": names_y,
             "inputs": names_u, "magnitude_db": np.ascontiguousarray(20 * np.log10(np.maximum(np.abs(H), 1e-300))),
             "phase_deg": np.ascontiguousarray(np.degrees(np.unwrap(np.angle(H), axis=0))),
@@ -589,19 +612,18 @@ def time_response(ctx: Context, tenant_id: str, model_id: str, body: TimeRespons
     delta = x_act @ C_a[:n_c].T
     names_y = [s.name or f"y{i + 1}" for i, s in enumerate(_sensor_specs(entry))]
     if body.format != "json":
-        from app import plots
+        from app.services.stability_plots import time_plot
 
-        return plots.time_history_plot(t, [y, delta], labels=[names_y, [f"delta{i + 1}" for i in range(n_c)]],
-                                       ylabels=["sensors", "deflections"], fmt=body.format)
+        return time_plot(ctx, tenant_id, model_id, entry, t, y, delta, names_y, _sensor_specs(entry), body.format)
     return {"variation": dict(zip(entry.names, vals[0].tolist())), "loop": body.loop, "t": t,
             "outputs": names_y, "y": np.ascontiguousarray(y), "deflections": np.ascontiguousarray(delta)}
 
 
-def _sensor_specs(entry: CachedModel):  # noqa: ANN202
+def _sensor_specs(entry: CachedModel) -> list[SensorSpec]:
     from app.schemas.models import ControlSpec
 
     return ControlSpec.model_validate(entry.definition_control).sensors
 
 
-def _f(x) -> float | None:  # noqa: ANN001
+def _f(x: float | None) -> float | None:
     return None if x is None or not np.isfinite(x) else float(x)

@@ -1,4 +1,9 @@
-"""``fictus-admin``: migrations, tenants and keys, and the embedded server."""
+"""``python -m app`` (``fictus-admin``): migrations, tenants and keys, and the embedded server.
+
+A refused command (a tenant that already exists, an unknown key or tenant, a
+database that cannot be reached or is not migrated) prints one line naming
+the problem on stderr and exits 1; usage errors exit 2.
+"""
 
 from __future__ import annotations
 
@@ -8,13 +13,20 @@ import signal
 import subprocess
 import sys
 import time
+from typing import TYPE_CHECKING
 
+from pydantic import ValidationError
+from sqlalchemy.exc import SQLAlchemyError
+
+from app.errors import FictusError, NotFound
+from app.examples.seed import LOCAL_TENANT
 from app.settings import Settings, get_settings
 
-LOCAL_TENANT = "local"
+if TYPE_CHECKING:
+    from app.services.context import Context
 
 
-def _ctx(settings: Settings):  # noqa: ANN202
+def _ctx(settings: Settings) -> Context:
     from app.services.context import Context
 
     return Context.create(settings)
@@ -49,8 +61,7 @@ def cmd_create_key(settings: Settings, args: argparse.Namespace) -> int:
     with ctx.db.session() as s:
         t = s.get(Tenant, args.tenant) or s.scalar(select(Tenant).where(Tenant.name == args.tenant))
         if t is None:
-            print(f"no tenant {args.tenant!r}", file=sys.stderr)
-            return 2
+            raise NotFound(f"no tenant {args.tenant!r} (give its id or name)", field="tenant")
         tid = t.id
     kid, key = create_key(ctx, tid, label=args.label)
     print(f"key id {kid}\nAPI key (shown once): {key}")
@@ -65,34 +76,27 @@ def cmd_revoke_key(settings: Settings, args: argparse.Namespace) -> int:
     return 0
 
 
-def load_example(ctx, tenant_id: str) -> str:  # noqa: ANN001
-    """Upload the bundled wing+store structure and queue its FM model (idempotent)."""
-    import numpy as np
+def load_example(ctx: Context, tenant_id: str, tenant_name: str = LOCAL_TENANT, *, run_jobs: bool = False) -> str:
+    """Seed the bundled example (app.examples.seed) and return its model id (idempotent).
 
-    from app.examples.bundled import EXAMPLE_NAME, example_aero, example_definition, example_wing
-    from app.services.aero import store_aero
-    from app.schemas.models import ModelCreate
-    from app.services.models import create_model
-    from app.services.structures import store_structure
+    With ``run_jobs`` the seeded builds, sweep and validation run here, so that
+    every example of the API documentation answers as soon as the server is up.
+    """
+    from app.examples.seed import seed_example
 
-    wing = example_wing()
-    res = store_structure(
-        ctx,
-        tenant_id,
-        wing.K,
-        wing.M,
-        labels=np.asarray(wing.dof_labels, dtype=np.int64),
-        units=wing.units,
-        name=EXAMPLE_NAME,
-        meta={"description": wing.description},
-    )
-    aero, _ = store_aero(ctx, tenant_id, **example_aero(wing))
-    defn = example_definition(res.row.id, wing, aero.id)
-    model, _job, _created = create_model(ctx, tenant_id, ModelCreate.model_validate(defn))
-    return model.id
+    ids = seed_example(ctx, tenant_id, tenant_name)
+    if run_jobs:
+        from app.services import jobs as jobq
+        from worker.loop import run_job, worker_id
+
+        seeded = tuple(v for k, v in ids.items() if k.endswith("_job"))
+        owner = worker_id()
+        while (lease := jobq.claim(ctx, owner, job_ids=seeded)) is not None:
+            run_job(ctx, lease)
+    return ids["model"]
 
 
-def local_key(ctx) -> tuple[str, str]:  # noqa: ANN001
+def local_key(ctx: Context) -> tuple[str, str]:
     """A fresh key for the local tenant; earlier local keys are revoked (plaintext is never stored)."""
     from sqlalchemy import select
 
@@ -131,7 +135,8 @@ def cmd_serve(settings: Settings, args: argparse.Namespace) -> int:
     tid, key = local_key(ctx)
     model_id = None
     if not args.no_example:
-        model_id = load_example(ctx, tid)
+        print("seeding the bundled example ...", flush=True)
+        model_id = load_example(ctx, tid, run_jobs=True)
     ctx.close()
     workers = []
     env = dict(os.environ)
@@ -143,8 +148,10 @@ def cmd_serve(settings: Settings, args: argparse.Namespace) -> int:
     print(f"Fictus is starting at {base}")
     print(f"  API docs:        {base}/docs")
     print(f"  local API key:   {key}")
+    print(f"  web pages:       {base}/login (sign in with the key), then {base}/models")
     if model_id:
         print(f"  example model:   {model_id}  (GET {base}/v1/models/{model_id})")
+        print(f"  its page:        {base}/models/{model_id}")
     print(f"  data directory:  {settings.data_dir.resolve()}")
     print("=" * 72 + "\n", flush=True)
     # uvicorn handles SIGTERM/SIGINT itself, shuts down, restores the handlers found here and raises the
@@ -184,7 +191,6 @@ def main(argv: list[str] | None = None) -> int:
     s.add_argument("--workers", type=int, default=1, help="Worker processes started beside the API.")
     s.add_argument("--no-example", action="store_true", help="Do not load the bundled example model.")
     args = p.parse_args(argv)
-    settings = get_settings()
     handlers = {
         "migrate": cmd_migrate,
         "create-tenant": cmd_create_tenant,
@@ -192,7 +198,20 @@ def main(argv: list[str] | None = None) -> int:
         "revoke-key": cmd_revoke_key,
         "serve": cmd_serve,
     }
-    return handlers[args.cmd](settings, args)
+    try:
+        return handlers[args.cmd](get_settings(), args)
+    except FictusError as exc:
+        return _fail(exc.detail)
+    except (ValidationError, OSError) as exc:
+        return _fail(str(exc).splitlines()[0])
+    except SQLAlchemyError as exc:
+        hint = "; run `python -m app migrate` first" if "no such table" in str(exc) or "does not exist" in str(exc) else ""
+        return _fail(f"database: {str(getattr(exc, 'orig', exc)).splitlines()[0]}{hint}")
+
+
+def _fail(message: str) -> int:
+    print(f"fictus-admin: error: {message}", file=sys.stderr)
+    return 1
 
 
 if __name__ == "__main__":
