@@ -27,7 +27,7 @@ class Distribution(BaseModel):
     ``high``. ``lo``/``hi`` truncate any of them (the conditional distribution).
     """
 
-    model_config = ConfigDict(extra="forbid", json_schema_extra={
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, json_schema_extra={
         "examples": [{"kind": "lognormal", "median": 470.0, "sigma_ln": 0.3}]})
     kind: Literal["normal", "lognormal", "uniform"]
     mean: float | None = None
@@ -71,7 +71,7 @@ class MonteCarloQuery(BaseModel):
     instability below it with a confidence interval.
     """
 
-    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, json_schema_extra={"examples": [{
         "distributions": {"k_theta": {"kind": "lognormal", "median": 470.0, "sigma_ln": 0.3}},
         "n_samples": 4096, "sampling": "sobol", "seed": 1, "q_limit": 3000.0,
         "flutter": {"flight": {"condition": "nonmatched", "velocity": 60.0, "q_range": [0.0, 8000.0]}},

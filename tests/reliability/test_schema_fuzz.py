@@ -192,16 +192,18 @@ def test_documented_examples_with_hostile_numbers_never_answer_5xx():
     w = _world()
     client = TestClient(w["app"], raise_server_exceptions=False)
     client.headers["X-API-Key"] = w["key"]
-    real = {"st_": w["ids"]["structure_id"], "ae_": w["ids"]["aero_id"]}
+    from app.schemas.examples import EXAMPLE_IDS
+
+    # The examples name the seeded deployment's objects; here they name this world's.
+    real = {EXAMPLE_IDS[k]: w["ids"][v] for k, v in (("structure", "structure_id"), ("aero", "aero_id"),
+                                                       ("control_aero", "aero_id"), ("model", "model_id"))}
 
     def with_ids(node):  # noqa: ANN001, ANN202
         if isinstance(node, dict):
             return {k: with_ids(v) for k, v in node.items()}
         if isinstance(node, list):
             return [with_ids(v) for v in node]
-        if isinstance(node, str) and node[:3] in real and node.endswith("..."):
-            return real[node[:3]]
-        return node
+        return real.get(node, node) if isinstance(node, str) else node
 
     stats: dict[int, int] = {}
     failures: list[str] = []

@@ -79,7 +79,7 @@ def test_serve_passes_max_connections_to_uvicorn(monkeypatch, tmp_path):  # noqa
     """FICTUS_MAX_CONNECTIONS becomes uvicorn's limit_concurrency (more connections get 503)."""
     import uvicorn
 
-    from app import cli
+    from app.cli import admin as cli
     from app.settings import Settings
 
     seen: dict = {}
