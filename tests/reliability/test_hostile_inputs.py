@@ -2,13 +2,14 @@
 limit, before the work it would cost, and the server's peak resident memory stays within a stated bound.
 
 One server process (SQLite, the example wing with aerodynamics plus a store-inertia mass variation)
-serves the whole module; each test measures the growth of its peak RSS (VmHWM) over its requests,
-after a warm-up that loaded the model and the plotting code once.
+serves the module's HTTP tests; those sending large or costly requests measure the growth of its peak
+RSS (VmHWM) over them, after a warm-up that loaded the model and the plotting code once.
 """
 
 from __future__ import annotations
 
 import json
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -466,8 +467,6 @@ def test_html_pages_are_charged_to_the_rate_limit(capped):  # noqa: ANN001
         codes = [client.get(path).status_code for _ in range(10)]
         assert 429 in codes, (path, codes)
         assert codes.count(200) <= 5, (path, codes)     # the burst of 3, plus what 1/s refills meanwhile
-        import time
-
         time.sleep(3.5)                                   # refill the bucket for the next path
 
 
@@ -488,8 +487,6 @@ def _held_during(monkeypatch, ctx, module, name: str) -> list[bool]:  # noqa: AN
 
 
 def test_pages_plots_and_downloads_run_under_the_compute_cap(capped, monkeypatch):  # noqa: ANN001
-    import time
-
     from app import plots
     from app.services import pages, stability
 
