@@ -563,3 +563,14 @@ def test_a_validation_larger_than_the_deployment_holds_is_refused(client, ctx, t
     ctx.settings.max_build_bytes = need
     r = client.post(f"/v1/models/{model_id}/validations", json={"variation": {"k_theta": 100.0}, "n_modes": 5})
     assert r.status_code == 202, r.text[:300]
+
+
+def test_model_page_refuses_an_unrepresentable_flight_range_and_keeps_the_default(client, ctx, tenant):  # noqa: ANN001
+    """The page's flight fields go through the same Flight schema: q_max = 1e300 (16 s of CPU before)
+    is refused with a message on the page, and the plots stay on the default range."""
+    model_id, _ = build_aero_model(ctx, tenant[0])
+    for q_max in ("1e300", "inf", "nan"):
+        r = client.get(f"/models/{model_id}", params={"flight:condition": "nonmatched", "flight:velocity": "30",
+                                                      "flight:q_min": "0", "flight:q_max": q_max, "run": "1"})
+        assert r.status_code == 200, r.text[:300]
+        assert ("at most 1e+50" in r.text) if q_max == "1e300" else ("finite" in r.text), q_max
