@@ -16,7 +16,7 @@ from sqlalchemy import select
 from app.blobs import arrays_to_sparse
 from app.db.models import Job, Matrix, Model, Structure, new_id
 from app.errors import InvalidInput, NotFound, invalid_numerics
-from app.schemas.models import DofRef, ModelCreate
+from app.schemas.models import ModelCreate
 from app.services import jobs as jobq
 from app.services.context import Context
 from app.services.dofs import resolve_dofs

@@ -2,13 +2,14 @@
 limit, before the work it would cost, and the server's peak resident memory stays within a stated bound.
 
 One server process (SQLite, the example wing with aerodynamics plus a store-inertia mass variation)
-serves the whole module; each test measures the growth of its peak RSS (VmHWM) over its requests,
-after a warm-up that loaded the model and the plotting code once.
+serves the module's HTTP tests; those sending large or costly requests measure the growth of its peak
+RSS (VmHWM) over them, after a warm-up that loaded the model and the plotting code once.
 """
 
 from __future__ import annotations
 
 import json
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -466,8 +467,6 @@ def test_html_pages_are_charged_to_the_rate_limit(capped):  # noqa: ANN001
         codes = [client.get(path).status_code for _ in range(10)]
         assert 429 in codes, (path, codes)
         assert codes.count(200) <= 5, (path, codes)     # the burst of 3, plus what 1/s refills meanwhile
-        import time
-
         time.sleep(3.5)                                   # refill the bucket for the next path
 
 
@@ -488,8 +487,6 @@ def _held_during(monkeypatch, ctx, module, name: str) -> list[bool]:  # noqa: AN
 
 
 def test_pages_plots_and_downloads_run_under_the_compute_cap(capped, monkeypatch):  # noqa: ANN001
-    import time
-
     from app import plots
     from app.services import pages, stability
 
@@ -566,3 +563,14 @@ def test_a_validation_larger_than_the_deployment_holds_is_refused(client, ctx, t
     ctx.settings.max_build_bytes = need
     r = client.post(f"/v1/models/{model_id}/validations", json={"variation": {"k_theta": 100.0}, "n_modes": 5})
     assert r.status_code == 202, r.text[:300]
+
+
+def test_model_page_refuses_an_unrepresentable_flight_range_and_keeps_the_default(client, ctx, tenant):  # noqa: ANN001
+    """The page's flight fields go through the same Flight schema: q_max = 1e300 (16 s of CPU before)
+    is refused with a message on the page, and the plots stay on the default range."""
+    model_id, _ = build_aero_model(ctx, tenant[0])
+    for q_max in ("1e300", "inf", "nan"):
+        r = client.get(f"/models/{model_id}", params={"flight:condition": "nonmatched", "flight:velocity": "30",
+                                                      "flight:q_min": "0", "flight:q_max": q_max, "run": "1"})
+        assert r.status_code == 200, r.text[:300]
+        assert ("at most 1e+50" in r.text) if q_max == "1e300" else ("finite" in r.text), q_max
