@@ -5,6 +5,7 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Any, Literal
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 
@@ -60,9 +61,18 @@ class Variation(BaseModel):
     mass_matrix_id: str | None = Field(None, description="pattern: uploaded ΔM pattern (per unit value).")
     nominal: float = Field(..., description="Value the uploaded structure already contains.")
     units: str | None = Field(None, max_length=64, description="Units of the value, recorded not converted.")
+    range: list[float] | None = Field(
+        None, min_length=2, max_length=2,
+        description="[lo, hi]: the values you will query. The automatic RFA is certified at both ends; "
+                    "without modes_at, spring modes are computed at lo (see README).",
+    )
 
     @model_validator(mode="after")
     def _shape(self) -> "Variation":
+        if self.range is not None:
+            lo, hi = self.range
+            if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
+                raise ValueError("range: must be [lo, hi] with finite lo < hi")
         if self.kind == "spring" and len(self.sites) not in (1, 2):
             raise ValueError("sites: a spring needs one site (to ground) or two sites")
         if self.kind == "mass" and not self.sites:
@@ -74,14 +84,68 @@ class Variation(BaseModel):
         return self
 
 
-class RfaSettings(BaseModel):
-    """Rational approximation of the basic-system GAFs (Eq. 13)."""
+class Flight(BaseModel):
+    """Flight conditions swept: fixed V with variable q, or fixed density with variable V."""
 
     model_config = ConfigDict(extra="forbid")
-    method: Literal["minimum_state", "roger"] = Field("minimum_state", description="Minimum-State (Eq. 13) or Roger's baseline.")
+    condition: Literal["nonmatched", "matched"] = Field(
+        "nonmatched", description="nonmatched: fixed velocity, variable q (the paper's root loci); matched: fixed density."
+    )
+    velocity: float | None = Field(None, description="Fixed V (nonmatched), in your length/time units.")
+    density: float | None = Field(None, description="Fixed ρ (matched), in your mass/length³ units.")
+    q_range: list[float] | None = Field(None, min_length=2, max_length=2, description="[q_min, q_max] dynamic pressure.")
+    V_range: list[float] | None = Field(None, min_length=2, max_length=2, description="[V_min, V_max] (matched).")
+    n_points: int | None = Field(None, ge=5, le=2000, description="Initial grid points (refined adaptively); default per method.")
+
+    @model_validator(mode="after")
+    def _check(self) -> "Flight":
+        for name in ("q_range", "V_range"):
+            r = getattr(self, name)
+            if r is not None:
+                lo, hi = r
+                if not (lo == lo and hi == hi) or lo < 0 or hi <= lo:
+                    raise ValueError(f"{name}: must be [low, high] with 0 <= low < high")
+        if self.velocity is not None and not self.velocity > 0:
+            raise ValueError("velocity: must be > 0")
+        if self.density is not None and not self.density > 0:
+            raise ValueError("density: must be > 0")
+        if self.condition == "nonmatched":
+            if self.velocity is None:
+                raise ValueError("velocity: nonmatched conditions need a fixed velocity")
+            if self.q_range is None:
+                raise ValueError("q_range: nonmatched conditions need q_range")
+            if self.V_range is not None:
+                raise ValueError("V_range: only for matched conditions")
+        else:
+            if self.density is None:
+                raise ValueError("density: matched conditions need a fixed density")
+            if (self.q_range is None) == (self.V_range is None):
+                raise ValueError("q_range: matched conditions need exactly one of q_range or V_range")
+        return self
+
+
+#: Settings that choose a fit by hand; any of them without 'method' means Minimum-State, as before 'auto'.
+_EXPERT_RFA_FIELDS = frozenset({"lag_roots", "n_lags", "k_f", "weighting", "design_dynamic_pressure",
+                                "design_velocity"})
+
+
+class RfaSettings(BaseModel):
+    """Rational approximation of the basic-system GAFs (Eq. 13).
+
+    Without any settings (or with ``method: auto``) the fit is chosen and certified against p-k
+    at the design points (app/numerics/rfa_auto.py).  Settings that pick a fit by hand (lag roots,
+    n_lags, k_f, weighting) without a method keep their earlier meaning: Minimum-State.
+    """
+
+    model_config = ConfigDict(extra="forbid")
+    method: Literal["auto", "minimum_state", "roger"] | None = Field(
+        None, description="auto (default without settings): Minimum-State raised in lags until state-space flutter "
+                          "matches p-k at the design points, Roger past the cap; or a fit chosen by hand.",
+    )
     lag_roots: list[float] | None = Field(None, max_length=40, description="Diagonal of R in s̄ = s b/V (each < 0).")
     n_lags: int = Field(8, ge=1, le=40, description="Number of lag roots when lag_roots is not given.")
-    k_f: float | None = Field(None, ge=0, description="Tabulated k at which real and imaginary parts are fitted exactly.")
+    k_f: float | None = Field(None, ge=0, description="Tabulated k at which real and imaginary parts are fitted exactly "
+                                                        "(Minimum-State, or Roger with that constraint).")
     zero_A2_columns: list[int] = Field(default_factory=list, max_length=200, description="Columns with A2 forced to 0 (e.g. gust).")
     weighting: Literal["normalized", "physical"] = Field("normalized", description="W = 1/max(1,|Q|) or Karpel's physical weighting at q_d.")
     design_dynamic_pressure: float | None = Field(None, gt=0, description="q_d of the physical weighting.")
@@ -92,9 +156,26 @@ class RfaSettings(BaseModel):
     )
     max_iter: int = Field(1000, ge=1, le=20000)
     tol: float = Field(1e-6, gt=0, lt=1)
+    tolerance: float = Field(0.0025, gt=0, le=0.2, description="auto: relative tolerance on q_F and on ω_F (p-k vs state space).")
+    max_lags: int = Field(8, ge=2, le=24, description="auto: cap on the Minimum-State lag roots (4, 6, ...).")
+    max_roger_lags: int = Field(6, ge=1, le=10, description="auto: cap on the Roger fallback's lag roots (n_modes states each).")
+    design_flight: Flight | None = Field(
+        None, description="auto: the flight envelope the certificate covers (as a flutter query's 'flight'). "
+                          "Default: two non-matched sweeps derived from the basic system (stated in the certificate).",
+    )
 
     @model_validator(mode="after")
     def _weights(self) -> "RfaSettings":
+        expert = sorted(self.model_fields_set & _EXPERT_RFA_FIELDS)
+        if self.method is None:
+            self.method = "minimum_state" if expert else "auto"
+        elif self.method == "auto":
+            # Compared with the defaults, not with the fields given: a stored definition repeats them all.
+            chosen = sorted(f for f in _EXPERT_RFA_FIELDS
+                            if getattr(self, f) != type(self).model_fields[f].get_default(call_default_factory=True))
+            if chosen:
+                raise ValueError(f"{chosen[0]}: the automatic fit chooses it; give method 'minimum_state' or "
+                                 "'roger' to set it by hand")
         if self.lag_roots is not None:
             if not self.lag_roots:
                 raise ValueError("lag_roots: give at least one root or omit it")
@@ -246,6 +327,10 @@ class ModelCreate(BaseModel):
     basic: dict[str, float] = Field(
         default_factory=dict, description="Variation values of the basic case (Eq. 8); others stay nominal."
     )
+    modes_at: dict[str, float] | None = Field(
+        None, description="Variation values of the structure the fictitious-mass modes are computed on (Eq. 1). "
+                          "Default: nominal, or for a spring with a declared range its lower end (see README).",
+    )
     damping: float | list[float] = Field(0.01, description="Modal damping ratio ζ (scalar or one per mode).")
     error_threshold: float | None = Field(None, gt=0, description="Relative residual above which a mode is flagged.")
     backend: Literal["auto", "pardiso", "splu"] = "auto"
@@ -268,6 +353,11 @@ class ModelCreate(BaseModel):
         unknown = set(self.basic) - set(names)
         if unknown:
             raise ValueError(f"basic: unknown variation names {sorted(unknown)}")
+        unknown = set(self.modes_at or {}) - set(names)
+        if unknown:
+            raise ValueError(f"modes_at: unknown variation names {sorted(unknown)}")
+        if any(not np.isfinite(v) for v in (self.modes_at or {}).values()):
+            raise ValueError("modes_at: values must be finite")
         if isinstance(self.damping, list):
             if len(self.damping) != self.n_modes:
                 raise ValueError("damping: a list needs one ratio per mode (n_modes entries)")

@@ -6,47 +6,9 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from app.schemas.models import LawSpec
+from app.schemas.models import Flight, LawSpec
 
-
-class Flight(BaseModel):
-    """Flight conditions swept: fixed V with variable q, or fixed density with variable V."""
-
-    model_config = ConfigDict(extra="forbid")
-    condition: Literal["nonmatched", "matched"] = Field(
-        "nonmatched", description="nonmatched: fixed velocity, variable q (the paper's root loci); matched: fixed density."
-    )
-    velocity: float | None = Field(None, description="Fixed V (nonmatched), in your length/time units.")
-    density: float | None = Field(None, description="Fixed ρ (matched), in your mass/length³ units.")
-    q_range: list[float] | None = Field(None, min_length=2, max_length=2, description="[q_min, q_max] dynamic pressure.")
-    V_range: list[float] | None = Field(None, min_length=2, max_length=2, description="[V_min, V_max] (matched).")
-    n_points: int | None = Field(None, ge=5, le=2000, description="Initial grid points (refined adaptively); default per method.")
-
-    @model_validator(mode="after")
-    def _check(self) -> "Flight":
-        for name in ("q_range", "V_range"):
-            r = getattr(self, name)
-            if r is not None:
-                lo, hi = r
-                if not (lo == lo and hi == hi) or lo < 0 or hi <= lo:
-                    raise ValueError(f"{name}: must be [low, high] with 0 <= low < high")
-        if self.velocity is not None and not self.velocity > 0:
-            raise ValueError("velocity: must be > 0")
-        if self.density is not None and not self.density > 0:
-            raise ValueError("density: must be > 0")
-        if self.condition == "nonmatched":
-            if self.velocity is None:
-                raise ValueError("velocity: nonmatched conditions need a fixed velocity")
-            if self.q_range is None:
-                raise ValueError("q_range: nonmatched conditions need q_range")
-            if self.V_range is not None:
-                raise ValueError("V_range: only for matched conditions")
-        else:
-            if self.density is None:
-                raise ValueError("density: matched conditions need a fixed density")
-            if (self.q_range is None) == (self.V_range is None):
-                raise ValueError("q_range: matched conditions need exactly one of q_range or V_range")
-        return self
+__all__ = ["Flight"]  # defined with the model schemas (a model's design flight), re-exported here
 
 
 class FlutterQuery(BaseModel):
