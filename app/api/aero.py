@@ -39,11 +39,12 @@ def upload_aero(
     response: Response,
     file: Annotated[UploadFile, File(description=".npz with 'Q' (n_k, n_rows, n_cols) complex and optionally 'k'; a .npy Q; "
                                                  "or a matrix file (OP4, MATLAB, HDF5) with Q repeated per k or side by side (QHHL).")],
-    mach: Annotated[float, Form(description="Mach number of the table.")],
-    semichord: Annotated[float, Form(description="Reference semichord b; k = ω b / V.")],
     convention: Annotated[str, Form(description="'nastran' (M ẍ + K x = q Q x) or 'eq14' (aero on the left: K̄ = GK + q Q(0)).")],
     basis: Annotated[str, Form(description="'physical' (rows/cols are FE DOFs) or 'modal' (fictitious-mass modal coordinates).")],
     k: Annotated[str | None, Form(description="Ascending reduced frequencies as a JSON list, if not in the file.")] = None,
+    mach: Annotated[float | None, Form(description="Mach number of the table (default: 'mach' in the .npz).")] = None,
+    semichord: Annotated[float | None, Form(description="Reference semichord b; k = ω b / V "
+                                                        "(default: 'semichord' in the .npz).")] = None,
     n_control: Annotated[int, Form(ge=0, le=64)] = 0,
     n_gust: Annotated[int, Form(ge=0, le=64)] = 0,
     dofs: Annotated[str | None, Form(description="physical basis: JSON list of the 0-based DOF of each row (default 0..n-1).")] = None,
@@ -58,7 +59,7 @@ def upload_aero(
     k_form = _json_list(k, "k", float)
     dof_list = _json_list(dofs, "dofs", int)
     with spooled(ctx, file, "file") as path:
-        k_file, Q = svc.read_gaf_file(ctx, path, "file", fmt=format, name=matrix_name,
+        k_file, Q, meta = svc.read_gaf_file(ctx, path, "file", fmt=format, name=matrix_name,
                                       n_k=len(k_form) if k_form is not None else None)
     if k_file is not None and k_form is not None:
         raise InvalidInput("give k either in the file or as a form field, not both", field="k")
@@ -66,7 +67,8 @@ def upload_aero(
     if k_arr is None:
         raise InvalidInput("reduced frequencies are required (array 'k' in the file or the 'k' field)", field="k")
     row, created = svc.store_aero(
-        ctx, principal.tenant_id, k=k_arr, Q=Q, mach=mach, semichord=semichord, convention=convention, basis=basis,
+        ctx, principal.tenant_id, k=k_arr, Q=Q, semichord=svc.table_scalar(semichord, meta, "semichord"),
+        mach=svc.table_scalar(mach, meta, "mach"), convention=convention, basis=basis,
         n_control=n_control, n_gust=n_gust, dofs=dof_list, units=unit_map, name=name,
     )
     if not created:

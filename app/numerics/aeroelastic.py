@@ -80,6 +80,8 @@ class BasicAero:
     weighting: str
     q_d: float
     V_d: float
+    warning: str = ""
+    """Why answers on this fit need care (an automatic fit that missed its tolerance), or empty."""
 
     @property
     def k_range(self) -> tuple[float, float]:
@@ -92,6 +94,7 @@ class BasicAero:
             f"{prefix}tab_Q": np.asarray(self.Q_b, dtype=complex),
             f"{prefix}scalars": np.array([self.b, self.mach, self.n_control, self.n_gust, self.q_d, self.V_d]),
             f"{prefix}weighting": np.array(self.weighting),
+            f"{prefix}warning": np.array(self.warning),
         })
         return out
 
@@ -102,8 +105,9 @@ class BasicAero:
         n = len(prefix)
         rfa = RationalApproximation.from_arrays({key[n:]: d[key] for key in d if key.startswith(prefix)})
         b, mach, nc, ng, q_d, V_d = (float(x) for x in d[f"{prefix}scalars"])
+        warning = str(np.asarray(d[f"{prefix}warning"]).item()) if f"{prefix}warning" in d else ""
         return cls(np.asarray(d[f"{prefix}tab_k"]), np.asarray(d[f"{prefix}tab_Q"]), b, mach, int(nc), int(ng),
-                   rfa, str(d[f"{prefix}weighting"]), q_d, V_d)
+                   rfa, str(d[f"{prefix}weighting"]), q_d, V_d, warning)
 
 
 def fit_basic_aero(
@@ -135,6 +139,9 @@ def fit_basic_aero(
     ``GM_b = I`` (Eq. 8), ``GK_b = omega_b^2`` (Eq. 9), ``GB_b = 2 zeta omega_b``
     (Eq. 15) at the design condition ``(q_d, V_d)``.  ``q0="extrapolate"``
     obtains Q(0) from the two lowest tabulated k when the table has no k = 0.
+    With ``method="roger"`` a given ``k_f`` makes the fit exact there too
+    (``constraints="k0_kf"``).  ``method="auto"`` is not handled here: see
+    :func:`app.numerics.rfa_auto.fit_auto`.
     """
     n = Q_b.shape[1]
     zeta_v = np.broadcast_to(np.asarray(zeta, dtype=float), (n,))
@@ -156,8 +163,9 @@ def fit_basic_aero(
         from app.numerics.rfa import default_lag_roots
 
         roots = lag_roots if lag_roots is not None else default_lag_roots(float(np.max(k)), n_lags)
-        rfa = fit_roger(k, Q_b, roots, zero_A2_columns=tuple(zero_A2_columns), weights=weights,
-                        extrapolate_Q0=(q0 == "extrapolate"))
+        # A given k_f is honoured as Roger's exact constraint (Tiffany & Adams), never dropped.
+        rfa = fit_roger(k, Q_b, roots, constraints="k0" if k_f is None else "k0_kf", k_f=k_f,
+                        zero_A2_columns=tuple(zero_A2_columns), weights=weights, extrapolate_Q0=(q0 == "extrapolate"))
     else:
         raise ValueError(f"method: unknown {method!r}")
     return BasicAero(np.asarray(k, dtype=float), np.asarray(Q_b), float(b), float(mach), int(n_control), int(n_gust),

@@ -30,8 +30,11 @@ GAF_NPZ_KEYS = ("Q", "k", "semichord", "mach")
 
 
 def read_gaf_file(ctx: Context, path: Path, field: str, *, fmt: str | None = None, name: str | None = None,
-                  n_k: int | None = None) -> tuple[np.ndarray | None, np.ndarray]:
-    """Read ``k`` (optional) and ``Q`` (n_k, n_rows, n_cols) from an upload.
+                  n_k: int | None = None) -> tuple[np.ndarray | None, np.ndarray, dict[str, float]]:
+    """Read ``k`` (optional), ``Q`` (n_k, n_rows, n_cols) and scalar metadata from an upload.
+
+    The metadata holds ``semichord`` and ``mach`` when an ``.npz`` carries them
+    (see :func:`table_scalar` for how they meet the form fields).
 
     ``.npz``/``.npy`` carry ``Q`` (and ``k``).  Matrix files (OP4, MATLAB,
     HDF5) carry Q either repeated once per k (stacked in file order) or side
@@ -53,17 +56,41 @@ def read_gaf_file(ctx: Context, path: Path, field: str, *, fmt: str | None = Non
                     raise InvalidInput(f"{A.shape[1]} columns cannot hold {n_k} side-by-side blocks", field="file")
                 n_r, cols = A.shape
                 A = np.ascontiguousarray(A.reshape(n_r, n_k, cols // n_k).transpose(1, 0, 2))
-            return None, A
+            return None, A, {}
         data = read_array_npz(path, field, max_bytes_uncompressed=ctx.settings.max_decoded_bytes,
                               max_dim=ctx.settings.max_dof, keys=GAF_NPZ_KEYS)
     except FormatError as exc:
         sub = exc.field or ""
         raise InvalidInput(exc.detail, field=sub if sub.startswith(field) else field) from None
     if isinstance(data, np.ndarray):
-        return None, data
+        return None, data, {}
     if "Q" not in data:
         raise InvalidInput(f"the archive needs an array 'Q' (found {sorted(data)})", field=field)
-    return data.get("k"), data["Q"]
+    meta = {}
+    for key in ("semichord", "mach"):
+        if key in data:
+            v = np.asarray(data[key])
+            if v.size != 1 or v.dtype.kind not in "fiu":
+                raise InvalidInput(f"'{key}' in the archive must be one real number", field=f"{field}.{key}")
+            meta[key] = float(v.ravel()[0])
+    return data.get("k"), data["Q"], meta
+
+
+def table_scalar(form_value: float | None, file_meta: dict[str, float], key: str) -> float:
+    """A table scalar (``semichord``, ``mach``) from the form field or, when absent, from the file.
+
+    Both given and different (beyond round-off) is refused naming the field:
+    the table would otherwise be stored with one of two reference values
+    silently.
+    """
+    file_value = file_meta.get(key)
+    if form_value is None:
+        if file_value is None:
+            raise InvalidInput(f"'{key}' is required: give it as a form field or inside the .npz", field=key)
+        return file_value
+    if file_value is not None and not np.isclose(form_value, file_value, rtol=1e-9, atol=0.0):
+        raise InvalidInput(f"the form gives {key} = {form_value:g} but the file carries {file_value:g}", field=key)
+    return float(form_value)
 
 
 def check_k(k: np.ndarray, field: str = "k") -> np.ndarray:

@@ -77,6 +77,9 @@ def resolve_definition(
     from app.numerics.variations import mass_family, pattern_family, spring_family
 
     if modal:
+        if defn.modes_at:
+            raise InvalidInput("an external modal basis fixes the structure its modes were computed on; "
+                               "leave modes_at empty", field="modes_at")
         if defn.fictitious_masses:
             raise InvalidInput("a modal basis carries its own fictitious masses (Mf); leave this empty",
                                field="fictitious_masses")
@@ -180,6 +183,11 @@ def check_aero(ctx: Context, tenant_id: str, defn: ModelCreate, n_dof: int, *, m
     if k[0] != 0.0 and defn.aero.rfa.q0 == "table":
         raise InvalidInput(f"the table has no k = 0 (lowest k = {k[0]:g}); set q0 to 'extrapolate' "
                            "or upload a table with k = 0", field="aero.rfa.q0")
+    if defn.aero.rfa.method == "auto":
+        if k.size < 4:
+            raise InvalidInput(f"the automatic fit runs p-k on the table, which needs at least 4 reduced "
+                               f"frequencies (the table has {k.size})", field="aero.rfa.method")
+        return
     if defn.aero.rfa.k_f is not None and not np.isclose(k, defn.aero.rfa.k_f, rtol=1e-9, atol=1e-12).any():
         raise InvalidInput(f"k_f = {defn.aero.rfa.k_f:g} is not one of the tabulated k {k.tolist()}", field="aero.rfa.k_f")
     # A dry run on a one-term table with the same k and settings refuses what the
@@ -347,11 +355,12 @@ def build_model(ctx: Context, model_id: str, progress: Progress) -> tuple[dict[s
         check_mass_semidefinite(M)
         progress("modes", 10.0)
         t1 = time.perf_counter()
-        modes = fictitious_mass_modes(K, M, rd.Mf, defn.n_modes, backend=defn.backend)
+        K_m, M_m, fams_m = structure_at(K, M, rd.families, modes_at_values(defn, rd))
+        modes = fictitious_mass_modes(K_m, M_m, rd.Mf, defn.n_modes, backend=defn.backend)
         omega_f, backend = np.asarray(modes.omega_f), modes.backend
         t2 = time.perf_counter()
         progress("reduce", 70.0)
-        reduced = build_reduced_model(K, M, rd.Mf, modes, rd.families, rd.basic_values, zeta=rd.zeta)
+        reduced = build_reduced_model(K_m, M_m, rd.Mf, modes, fams_m, rd.basic_values, zeta=rd.zeta)
         t3 = time.perf_counter()
     aero_summary = None
     aero_arrays: dict[str, np.ndarray] = {}
@@ -372,6 +381,7 @@ def build_model(ctx: Context, model_id: str, progress: Progress) -> tuple[dict[s
         "parameters": rd.names,
         "nominal": dict(zip(rd.names, rd.nominal.tolist())),
         "basic": dict(zip(rd.names, rd.basic_values.tolist())),
+        "modes_at": None if from_basis else dict(zip(rd.names, modes_at_values(defn, rd).tolist())),
         "basic_frequencies_hz": (omega_b / (2 * np.pi)).tolist(),
         "basic_frequencies_rad_s": omega_b.tolist(),
         "fictitious_frequencies_hz": (omega_f / (2 * np.pi)).tolist(),
@@ -394,6 +404,7 @@ def build_model(ctx: Context, model_id: str, progress: Progress) -> tuple[dict[s
 def _build_aero(ctx: Context, defn: ModelCreate, reduced, rd: ResolvedDefinition):  # noqa: ANN001, ANN202
     """Eq. 12 projection of the physical table onto the basic modes and the Eq. 13 fit."""
     from app.numerics.aeroelastic import fit_basic_aero, project_gaf
+    from app.numerics.rfa_auto import relative_fit_error
     from app.services.aero import get_aero, load_aero_arrays
 
     row = get_aero(ctx, defn_tenant(ctx, defn), defn.aero.dataset_id, field="aero.dataset_id")
@@ -403,11 +414,16 @@ def _build_aero(ctx: Context, defn: ModelCreate, reduced, rd: ResolvedDefinition
         Q_b = project_gaf(np.asarray(reduced.chi_b), Q, row.n_rows)                # Eq. 12
     else:
         Q_b = project_gaf(np.asarray(reduced.phi_b)[np.asarray(row.dofs, dtype=int)], Q, row.n_rows)
-    basic_aero = fit_basic_aero(
-        k, Q_b, b=row.semichord, mach=row.mach, omega_b=np.asarray(reduced.omega_b), zeta=np.asarray(reduced.zeta),
-        n_control=row.n_control, n_gust=row.n_gust, **_rfa_kwargs(defn),
-    )
+    if defn.aero.rfa.method == "auto":
+        basic_aero, certificate, weights = _fit_auto(defn, reduced, rd, k, Q_b, row)
+    else:
+        basic_aero = fit_basic_aero(
+            k, Q_b, b=row.semichord, mach=row.mach, omega_b=np.asarray(reduced.omega_b), zeta=np.asarray(reduced.zeta),
+            n_control=row.n_control, n_gust=row.n_gust, **_rfa_kwargs(defn),
+        )
+        certificate = weights = None
     rfa = basic_aero.rfa
+    rel_err = relative_fit_error(rfa, k, Q_b, weights)
     summary = {
         "dataset_id": row.id,
         "mach": row.mach,
@@ -421,6 +437,8 @@ def _build_aero(ctx: Context, defn: ModelCreate, reduced, rd: ResolvedDefinition
         "n_aero_states": int(rfa.n_states),
         "n_control": row.n_control,
         "n_gust": row.n_gust,
+        "fit_relative_error_max": float(rel_err.max()),
+        "fit_relative_error_k": rel_err.tolist(),
         "fit_rms_error_max": float(np.max(rfa.rms_error)),
         "fit_max_error_max": float(np.max(rfa.max_error)),
         "fit_rms_error": np.asarray(rfa.rms_error).tolist(),
@@ -431,7 +449,108 @@ def _build_aero(ctx: Context, defn: ModelCreate, reduced, rd: ResolvedDefinition
         "history": np.asarray(rfa.history).tolist()[-200:],
         "time_fit_s": round(time.perf_counter() - t0, 4),
     }
+    if certificate is not None:
+        summary["certificate"] = certificate
+    if basic_aero.warning:
+        summary["warning"] = basic_aero.warning
     return summary, basic_aero.to_arrays()
+
+
+def modes_at_values(defn: ModelCreate, rd: ResolvedDefinition) -> np.ndarray:
+    """Variation values of the structure the FM modes are computed on (Eq. 1).
+
+    ``modes_at`` when given; otherwise the nominal, except for a spring family
+    with a declared ``range``, whose modes are computed at the range's lower
+    end: the softest spring has the largest local deformation at the spring,
+    which the fictitious mass then keeps in the basis for the stiffer cases
+    (the store case: 0.07 % worst frequency error over 0.03-20x nominal with
+    modes at the soft end against 0.46 % with modes at the stiff nominal).
+    """
+    given = defn.modes_at or {}
+    out = rd.nominal.copy()
+    for i, v in enumerate(defn.variations):
+        if v.name in given:
+            out[i] = float(given[v.name])
+        elif v.kind == "spring" and v.range is not None:
+            out[i] = float(v.range[0])
+    return out
+
+
+def structure_at(K, M, families, values: np.ndarray):  # noqa: ANN001, ANN201
+    """``(K + dK, M + dM, families re-based there)``: the structure at other variation values.
+
+    The families' nominal becomes ``values`` so that every later ``(v - nominal)``
+    increment is measured from the structure the modes were computed on.
+    """
+    import dataclasses
+
+    from app.numerics.variations import assemble_variation
+
+    if all(f.nominal == v for f, v in zip(families, values)):
+        return K, M, families
+    dK, dM = assemble_variation(families, dict((f.name, float(v)) for f, v in zip(families, values)), K.shape[0])
+    fams = [dataclasses.replace(f, nominal=float(v)) for f, v in zip(families, values)]
+    return (K + dK).tocsr(), (M + dM).tocsr(), fams
+
+
+def auto_design_points(defn: ModelCreate, reduced, rd: ResolvedDefinition):  # noqa: ANN001, ANN201
+    """Design points of the automatic fit: the basic case and the ends of every declared range."""
+    from app.numerics.aeroelastic import structural_matrices
+    from app.numerics.fm import solve_variations
+    from app.numerics.rfa_auto import DesignPoint
+
+    cases = [("basic", rd.basic_values.copy())]
+    for i, v in enumerate(defn.variations):
+        for end, val in zip(("lo", "hi"), v.range or ()):
+            vals = rd.basic_values.copy()
+            vals[i] = float(val)
+            if not any(np.array_equal(vals, c[1]) for c in cases):
+                cases.append((f"{v.name} {end}", vals))
+    V = np.stack([c[1] for c in cases]) if rd.names else np.zeros((len(cases), 0))
+    try:
+        GM, GB, GK = structural_matrices(solve_variations(reduced, V))
+    except ValueError as exc:
+        raise InvalidInput(f"a design point of the automatic fit cannot be solved: {exc}", field="variations") from None
+    return [DesignPoint(label, dict(zip(rd.names, vals.tolist())), GM[j], GB[j], GK[j])
+            for j, (label, vals) in enumerate(cases)]
+
+
+def _fit_auto(defn: ModelCreate, reduced, rd: ResolvedDefinition, k, Q_b, row):  # noqa: ANN001, ANN202
+    """``method: auto``: the fit certified against p-k at the design points (app/numerics/rfa_auto.py)."""
+    from app.numerics.aeroelastic import BasicAero
+    from app.numerics.rfa_auto import default_design_flights, fit_auto
+    from app.services.stability import _flight_kwargs
+
+    r = defn.aero.rfa
+    points = auto_design_points(defn, reduced, rd)
+    n = points[0].GM.shape[0]
+    if r.design_flight is not None:
+        flights, derived = [_flight_kwargs(r.design_flight)], False
+    else:
+        try:
+            flights = default_design_flights(points[0].GK, np.asarray(Q_b)[0, :, :n], float(np.min(reduced.omega_b)),
+                                             row.semichord, float(np.max(k)))
+        except ValueError as exc:
+            raise InvalidInput(str(exc), field="aero.rfa.design_flight") from None
+        derived = True
+    try:
+        res = fit_auto(k, Q_b, points, row.semichord, flights, tolerance=r.tolerance, max_lags=r.max_lags,
+                       max_roger_lags=r.max_roger_lags, zero_A2_columns=r.zero_A2_columns,
+                       extrapolate_Q0=(r.q0 == "extrapolate"), widening_cycles=r.widening_cycles,
+                       max_iter=r.max_iter, tol=r.tol)
+    except ValueError as exc:
+        raise InvalidInput(str(exc), field="aero.rfa") from None
+    cert = dict(res.certificate)
+    cert["design_flight_source"] = "derived" if derived else "given"
+    warning = ""
+    if not res.passed:
+        warning = (f"the automatic RFA ({cert['choice']}) does not reproduce the p-k flutter within "
+                   f"{r.tolerance:.2%} at every design point; see the model's aero.certificate")
+    basic = BasicAero(np.asarray(k, dtype=float), np.asarray(Q_b), float(row.semichord), float(row.mach),
+                      int(row.n_control), int(row.n_gust), res.rfa, "physical_design_points", float("nan"),
+                      float("nan"), warning)
+    # The relative fit error is reported in the fit's own weights, on the tabulated rows.
+    return basic, cert, res.weights[np.isin(res.k, np.asarray(k, dtype=float))]
 
 
 def _build_control(ctx: Context, defn: ModelCreate, reduced, rd, n_dof, labels, M, basis_arrays, aero_arrays):  # noqa: ANN001, ANN202

@@ -33,6 +33,12 @@ def _need_aero(entry: CachedModel) -> None:
         raise Conflict("this model has no aerodynamics; define it with an 'aero' section", field="model_id")
 
 
+def rfa_warnings(entry: CachedModel) -> list[str]:
+    """Warnings every stability answer of the model carries (an automatic RFA that missed its tolerance)."""
+    w = getattr(entry.aero, "warning", "") if entry.aero is not None else ""
+    return [w] if w else []
+
+
 def _flight_kwargs(f: Flight) -> dict[str, Any]:
     kw: dict[str, Any] = {"condition": f.condition}
     if f.n_points is not None:
@@ -165,6 +171,7 @@ def flutter(ctx: Context, tenant_id: str, model_id: str, body: FlutterQuery) -> 
         "crossings": crossings,
         "spurious": [crossing_out(c) for c in res.spurious],
         "k_range": list(entry.aero.k_range),
+        "warnings": rfa_warnings(entry),
     }
 
 
@@ -204,6 +211,7 @@ def root_locus(ctx: Context, tenant_id: str, model_id: str, body: RootLocusQuery
             "velocity": np.broadcast_to(locus.V, locus.q.shape).tolist(),
             "branches": branches,
             "unresolved_steps": int(locus.unresolved_steps),
+            "warnings": rfa_warnings(entry),
         }
     from app import plots
 
@@ -292,6 +300,7 @@ def sweep(ctx: Context, tenant_id: str, model_id: str, body: SweepQuery, *, sync
     if body.flutter is not None:
         _need_aero(entry)
         out.update(_sweep_flutter(entry, body.flutter, vals, progress, workers=ctx.settings.sweep_threads or None))
+        out["warnings"] = rfa_warnings(entry)
     return out
 
 

@@ -1,0 +1,189 @@
+"""The automatic RFA over HTTP: the default without settings, its certificate, modes_at, table metadata.
+
+The acceptance reference is independent of the service: the exact
+frequency-domain flutter of the actual structure on its own full-order modes
+with the strip theory evaluated exactly at every k
+(:func:`app.examples.wing_aero.direct_flutter`, no fictitious masses, no
+rational approximation, no interpolation).
+"""
+
+from __future__ import annotations
+
+import copy
+import io
+
+import numpy as np
+import pytest
+
+from app.examples.bundled import example_aero, example_definition
+from app.examples.wing_aero import direct_flutter, flight_condition
+from tests.helpers import is_problem, wing_structure
+from worker.loop import run_once
+
+#: Spring range of the store case, as fractions of nominal (the issue's 0.03-20x).
+RANGE = (0.03, 20.0)
+
+
+def _npz(Q, k, **extra) -> bytes:  # noqa: ANN001, ANN003
+    buf = io.BytesIO()
+    np.savez(buf, Q=Q, k=k, **extra)
+    return buf.getvalue()
+
+
+def _upload(client, wing, *, form=True, file_meta=None):  # noqa: ANN001, ANN202
+    ex = example_aero(wing)
+    data = {"convention": "eq14", "basis": "physical"}
+    if form:
+        data.update(mach="0.0", semichord=str(ex["semichord"]))
+    files = {"file": ("gaf.npz", _npz(ex["Q"], ex["k"], **(file_meta or {})))}
+    return client.post("/v1/aero", files=files, data=data)
+
+
+def _auto_definition(st_id, wing, aero_id, **rfa):  # noqa: ANN001, ANN003, ANN202
+    defn = example_definition(st_id, wing, aero_id)
+    if rfa:
+        defn["aero"]["rfa"] = rfa
+    else:
+        del defn["aero"]["rfa"]  # no RFA settings at all
+    defn["variations"][0]["range"] = [RANGE[0] * wing.k_theta, RANGE[1] * wing.k_theta]
+    return defn
+
+
+def _build(client, ctx, defn):  # noqa: ANN001, ANN202
+    m = client.post("/v1/models", json=defn)
+    assert m.status_code == 202, m.text
+    assert run_once(ctx) == "succeeded"
+    body = client.get(f"/v1/models/{m.json()['id']}").json()
+    assert body["status"] == "ready", body
+    return body
+
+
+def _matched_flutter(client, mid, k_theta):  # noqa: ANN001, ANN202
+    fc = flight_condition()
+    r = client.post(f"/v1/models/{mid}/flutter", json={
+        "variation": {"k_theta": k_theta},
+        "flight": {"condition": "matched", "density": fc.rho, "V_range": list(fc.V_range), "n_points": 41},
+    })
+    assert r.status_code == 200, r.text
+    return r.json()
+
+
+@pytest.fixture
+def wing_aero(client):  # noqa: ANN001, ANN201
+    wing, st = wing_structure(client)
+    r = _upload(client, wing)
+    assert r.status_code == 201, r.text
+    return wing, st["id"], r.json()["id"]
+
+
+def test_no_rfa_settings_builds_certified_auto_fit_matching_direct_flutter(client, ctx, wing_aero):  # noqa: ANN001
+    wing, st_id, aero_id = wing_aero
+    body = _build(client, ctx, _auto_definition(st_id, wing, aero_id))
+    assert body["definition"]["aero"]["rfa"]["method"] == "auto"
+    aero = body["summary"]["aero"]
+    cert = aero["certificate"]
+    # Basic case plus both ends of the declared range, on each design flight.
+    labels = {d["label"] for d in cert["design_points"]}
+    assert labels == {"basic", "k_theta lo", "k_theta hi"}
+    assert cert["passed"] is True and "warning" not in aero
+    assert cert["design_flight_source"] == "derived"
+    for d in cert["design_points"]:
+        assert d["passed"] is True
+        if d["pk"] is not None:
+            assert abs(d["q_difference"]) <= cert["tolerance"] and abs(d["omega_difference"]) <= cert["tolerance"]
+            assert d["n_lags"] == cert["n_lags"] and d["k_f"] == cert["k_f"]
+    assert cert["method"] in ("minimum_state", "roger") and aero["method"] == cert["method"]
+    # The relative fit error is a fraction of |Q| at each k, not a ratio of tiny terms.
+    assert 0 <= aero["fit_relative_error_max"] < 0.05
+    # Modes at the soft end of the spring range by default.
+    assert body["summary"]["modes_at"]["k_theta"] == pytest.approx(RANGE[0] * wing.k_theta)
+
+    mid = body["id"]
+    # Issue tolerance against the direct full-order, exact-aerodynamics flutter: 1 % in q_F, 0.5 % in omega_F.
+    for r in (0.03, 0.035, 1.0, 20.0):
+        ans = _matched_flutter(client, mid, r * wing.k_theta)
+        assert ans["warnings"] == []
+        f, d = ans["flutter"], direct_flutter(wing, r * wing.k_theta)
+        assert f is not None, f"no flutter at ratio {r}"
+        assert f["dynamic_pressure"] == pytest.approx(d.q, rel=0.01), f"k_theta ratio {r}"
+        assert f["omega_rad_s"] == pytest.approx(d.omega, rel=0.005), f"k_theta ratio {r}"
+
+
+def test_certificate_says_when_the_tolerance_is_out_of_reach(client, ctx, wing_aero):  # noqa: ANN001
+    # 1e-7 relative agreement between an RFA and p-k is not reachable with 4 Minimum-State lags
+    # or a one-root Roger fit: the model still becomes ready, says so, and every answer warns.
+    wing, st_id, aero_id = wing_aero
+    body = _build(client, ctx, _auto_definition(st_id, wing, aero_id, method="auto", tolerance=1e-7, max_lags=4,
+                                                max_roger_lags=1))
+    aero = body["summary"]["aero"]
+    cert = aero["certificate"]
+    assert cert["passed"] is False
+    assert cert["fallback"] == "roger"
+    assert [t["method"] for t in cert["tried"]] == ["minimum_state", "roger"]
+    assert any(not d["passed"] for d in cert["design_points"])
+    assert "misses" in cert["choice"] and "tolerance" in aero["warning"]
+    ans = _matched_flutter(client, body["id"], wing.k_theta)
+    assert ans["warnings"] and "certificate" in ans["warnings"][0]
+
+
+def test_auto_refuses_hand_settings_and_roger_uses_k_f(client, ctx, wing_aero):  # noqa: ANN001
+    wing, st_id, aero_id = wing_aero
+    bad = _auto_definition(st_id, wing, aero_id, method="auto", n_lags=6)
+    is_problem(client.post("/v1/models", json=bad), 422, "n_lags")
+    bad = _auto_definition(st_id, wing, aero_id)
+    bad["variations"][0]["range"] = [10.0, 5.0]
+    is_problem(client.post("/v1/models", json=bad), 422, "range")
+    bad = _auto_definition(st_id, wing, aero_id)
+    bad["modes_at"] = {"nope": 1.0}
+    is_problem(client.post("/v1/models", json=bad), 422, "modes_at")
+
+    # Roger with a k_f: the fit is exact there (before, k_f was stored and ignored).
+    defn = example_definition(st_id, wing, aero_id)
+    defn["aero"]["rfa"] = {"method": "roger", "lag_roots": [-0.02, -0.1, -0.5], "k_f": 0.5}
+    body = _build(client, ctx, defn)
+    z = np.load(io.BytesIO(client.get(f"/v1/models/{body['id']}/rfa", params={"format": "npz"}).content))
+    assert str(z["constraints"]) == "k0_kf"
+    k, Q = z["tab_k"], z["tab_Q"]
+    i = int(np.argmin(np.abs(k - 0.5)))
+    s = 1j * k[i]
+    lag = s / (s - z["R"])
+    Qt = z["A0"] + z["A1"] * s + z["A2"] * s * s + (z["D"] * lag[None, :]) @ z["E"]
+    assert np.abs(Qt - Q[i]).max() <= 1e-9 * np.abs(Q[i]).max()
+
+
+def test_explicit_modes_at_changes_the_mode_structure(client, ctx, wing_aero):  # noqa: ANN001
+    wing, st_id, aero_id = wing_aero
+    base = example_definition(st_id, wing)
+    nominal = _build(client, ctx, base)
+    soft = copy.deepcopy(base)
+    soft["modes_at"] = {"k_theta": 0.035 * wing.k_theta}
+    at_soft = _build(client, ctx, soft)
+    assert at_soft["summary"]["modes_at"]["k_theta"] == pytest.approx(0.035 * wing.k_theta)
+    # Same basic case: the basic frequencies agree, the fictitious-mass modes (another structure) do not.
+    fb0, fb1 = (np.array(b["summary"]["basic_frequencies_hz"]) for b in (nominal, at_soft))
+    assert np.allclose(fb0[:6], fb1[:6], rtol=2e-3)
+    ff0, ff1 = (np.array(b["summary"]["fictitious_frequencies_hz"]) for b in (nominal, at_soft))
+    assert not np.allclose(ff0, ff1, rtol=1e-3)
+    # At the soft value the frequencies of a model whose modes were computed there are the direct ones.
+    from app.numerics.fm import direct_modes
+
+    r = client.post(f"/v1/models/{at_soft['id']}/frequencies", json={"variation": {"k_theta": 0.035 * wing.k_theta}})
+    assert r.status_code == 200, r.text
+    got = np.array(r.json()["frequency_hz"])[:6] if "frequency_hz" in r.json() else None
+    if got is None:
+        got = np.array(r.json()["cases"][0]["frequency_hz"])[:6]
+    ref = direct_modes(wing.stiffness(0.035 * wing.k_theta), wing.M, 6).omega_f / (2 * np.pi)
+    assert np.allclose(got, ref, rtol=1e-6)
+
+
+def test_table_metadata_from_the_npz(client, ctx):  # noqa: ANN001
+    wing, _st = wing_structure(client)
+    b = float(example_aero(wing)["semichord"])
+    r = _upload(client, wing, form=False, file_meta={"semichord": b, "mach": 0.3})
+    assert r.status_code == 201, r.text
+    assert r.json()["semichord"] == pytest.approx(b) and r.json()["mach"] == pytest.approx(0.3)
+    is_problem(_upload(client, wing, file_meta={"semichord": 2 * b}), 422, "semichord")
+    is_problem(_upload(client, wing, file_meta={"mach": 0.7}), 422, "mach")
+    is_problem(_upload(client, wing, form=False), 422, "semichord")
+    # Agreeing values are accepted.
+    assert _upload(client, wing, file_meta={"semichord": b, "mach": 0.0}).status_code in (200, 201)
