@@ -462,9 +462,11 @@ def modes_at_values(defn: ModelCreate, rd: ResolvedDefinition) -> np.ndarray:
     ``modes_at`` when given; otherwise the nominal, except for a spring family
     with a declared ``range``, whose modes are computed at the range's lower
     end: the softest spring has the largest local deformation at the spring,
-    which the fictitious mass then keeps in the basis for the stiffer cases
-    (the store case: 0.07 % worst frequency error over 0.03-20x nominal with
-    modes at the soft end against 0.46 % with modes at the stiff nominal).
+    which the fictitious mass then keeps in the basis for the stiffer cases.
+    On the store case (lowest 7 modes, 25 values over 0.03-20x nominal) with a
+    small fictitious inertia (0.2x the store's) the worst error is 0.05 % with
+    modes at the soft end against 0.70 % at the stiff nominal; with an ample
+    one (2x) the choice hardly matters (0.042 % against 0.041 %).
     """
     given = defn.modes_at or {}
     out = rd.nominal.copy()

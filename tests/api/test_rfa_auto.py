@@ -151,29 +151,38 @@ def test_auto_refuses_hand_settings_and_roger_uses_k_f(client, ctx, wing_aero): 
     assert np.abs(Qt - Q[i]).max() <= 1e-9 * np.abs(Q[i]).max()
 
 
-def test_explicit_modes_at_changes_the_mode_structure(client, ctx, wing_aero):  # noqa: ANN001
-    wing, st_id, aero_id = wing_aero
+def test_modes_at_the_soft_end_of_a_spring_range(client, ctx, wing_aero):  # noqa: ANN001
+    # A small fictitious inertia (0.2x the store's) leaves the basis sensitive to where the modes
+    # are computed: at the stiff nominal the soft cases are off by up to 0.7 %, with modes at the
+    # soft end of the declared range (the default rule) by 0.05 % (numbers over 25 values in
+    # 0.03-20x; the reference is the direct full-order modes of each actual structure).
+    wing, st_id, _aero_id = wing_aero
     base = example_definition(st_id, wing)
+    base["fictitious_masses"][0]["value"] = 0.2 * float(wing.properties["store_inertia"])
     nominal = _build(client, ctx, base)
-    soft = copy.deepcopy(base)
-    soft["modes_at"] = {"k_theta": 0.035 * wing.k_theta}
-    at_soft = _build(client, ctx, soft)
-    assert at_soft["summary"]["modes_at"]["k_theta"] == pytest.approx(0.035 * wing.k_theta)
-    # Same basic case: the basic frequencies agree, the fictitious-mass modes (another structure) do not.
-    fb0, fb1 = (np.array(b["summary"]["basic_frequencies_hz"]) for b in (nominal, at_soft))
-    assert np.allclose(fb0[:6], fb1[:6], rtol=2e-3)
-    ff0, ff1 = (np.array(b["summary"]["fictitious_frequencies_hz"]) for b in (nominal, at_soft))
-    assert not np.allclose(ff0, ff1, rtol=1e-3)
-    # At the soft value the frequencies of a model whose modes were computed there are the direct ones.
+    ranged = copy.deepcopy(base)
+    ranged["variations"][0]["range"] = [RANGE[0] * wing.k_theta, RANGE[1] * wing.k_theta]
+    soft = _build(client, ctx, ranged)
+    assert nominal["summary"]["modes_at"]["k_theta"] == pytest.approx(wing.k_theta)
+    assert soft["summary"]["modes_at"]["k_theta"] == pytest.approx(RANGE[0] * wing.k_theta)
+    explicit = copy.deepcopy(base)
+    explicit["modes_at"] = {"k_theta": RANGE[0] * wing.k_theta}
+    assert _build(client, ctx, explicit)["summary"]["fictitious_frequencies_hz"] == pytest.approx(
+        soft["summary"]["fictitious_frequencies_hz"], rel=1e-9)
+    # Same basic case either way.
+    assert np.allclose(nominal["summary"]["basic_frequencies_hz"][:6], soft["summary"]["basic_frequencies_hz"][:6],
+                       rtol=5e-3)
     from app.numerics.fm import direct_modes
 
-    r = client.post(f"/v1/models/{at_soft['id']}/frequencies", json={"variation": {"k_theta": 0.035 * wing.k_theta}})
-    assert r.status_code == 200, r.text
-    got = np.array(r.json()["frequency_hz"])[:6] if "frequency_hz" in r.json() else None
-    if got is None:
-        got = np.array(r.json()["cases"][0]["frequency_hz"])[:6]
-    ref = direct_modes(wing.stiffness(0.035 * wing.k_theta), wing.M, 6).omega_f / (2 * np.pi)
-    assert np.allclose(got, ref, rtol=1e-6)
+    ratios = (0.03, 0.1, 0.3, 3.0, 20.0)
+    refs = np.array([direct_modes(wing.stiffness(r * wing.k_theta), wing.M, 7).omega_f for r in ratios]) / (2 * np.pi)
+    errs = []
+    for b in (nominal, soft):
+        r = client.post(f"/v1/models/{b['id']}/frequencies",
+                        json={"batch": {"k_theta": [r * wing.k_theta for r in ratios]}, "n_modes": 7})
+        assert r.status_code == 200, r.text
+        errs.append(float(np.abs(np.array(r.json()["frequency_hz"]) / refs - 1).max()))
+    assert errs[1] < errs[0] / 3 and errs[1] < 1e-3, errs
 
 
 def test_table_metadata_from_the_npz(client, ctx):  # noqa: ANN001
