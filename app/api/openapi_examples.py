@@ -240,6 +240,7 @@ _SWEEP_RESULT = {
     "flutter_frequency_hz": [27.656, 29.322, 7.814],
     "flutter_mode": [4, 4, 2],
     "divergence_dynamic_pressure": [4042.0, 4042.0, 4042.0],
+    "warnings": [],
 }
 
 _SWEEP_JOB_RESULT = {
@@ -255,6 +256,7 @@ _SWEEP_JOB_RESULT = {
     "flutter_frequency_hz": [27.656, 27.837, 28.143],
     "flutter_mode": [4, 4, 4],
     "divergence_dynamic_pressure": [4042.0, 4042.0, 4042.0],
+    "warnings": [],
 }
 """The sweep-jobs example's result (12 points, 4 modes); lists cut to the first three points."""
 
@@ -316,6 +318,7 @@ _FLUTTER = {
     "crossings": [_DIVERGENCE_NOMINAL, _FLUTTER_NOMINAL],
     "spurious": [],
     "k_range": [0.0, 1.5],
+    "warnings": [],
 }
 
 _FREQUENCIES = {
@@ -345,6 +348,7 @@ _ROOT_LOCUS = {
          "frequency_hz": [5.0391, 5.0391, 5.0391], "damping_ratio": [0.0099935, 0.010305, 0.011441]},
     ],
     "unresolved_steps": 0,
+    "warnings": [],
 }
 
 _STATE_SPACE = {

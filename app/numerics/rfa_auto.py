@@ -216,9 +216,13 @@ def _augment(k, Q, k_extra):
 def term_scale_weights(Q) -> np.ndarray:
     """Unit-free term weights ``1 / s_ij``, ``s_ij = max_k |Q_ij(ik)|``.
 
-    ``s_ij`` is floored at ``1e-3 max s`` so that negligible terms do not
-    dominate.  The weighted error is the relative error of each term: the
-    same in any consistent units and for any scaling of the modes.
+    The weighted error is the relative error of each term: the same in any
+    consistent units and for any scaling of the modes or of the extra
+    (control, gust) columns.  So that negligible terms do not dominate,
+    ``s_ij`` is floored at ``1e-3 sqrt(s_ii s_jj)`` in the structural block
+    and at ``1e-3 sqrt(s_ii) max_l (s_lj / sqrt(s_ll))`` in an extra column,
+    floors that scale like the term itself (a floor relative to the largest
+    term would not: it depends on how the modes are normalized).
 
     Examples
     --------
@@ -226,9 +230,16 @@ def term_scale_weights(Q) -> np.ndarray:
     >>> term_scale_weights(np.array([[[0.5, 4.0j]]])).tolist()
     [[2.0, 0.25]]
     """
-    s = np.abs(np.asarray(Q)).max(axis=0)
-    s = np.maximum(s, _SCALE_FLOOR * max(float(s.max()), 1e-300))
-    return 1.0 / s
+    QQ = np.asarray(Q)
+    s = np.abs(QQ).max(axis=0)
+    n = s.shape[0]
+    top = max(float(s.max()), 1e-300)
+    d = np.sqrt(np.maximum(np.diag(s[:, :n]), 1e-12 * top))
+    floor = np.empty_like(s)
+    floor[:, :n] = _SCALE_FLOOR * d[:, None] * d[None, :]
+    if s.shape[1] > n:
+        floor[:, n:] = _SCALE_FLOOR * d[:, None] * (s[:, n:] / d[:, None]).max(axis=0)[None, :]
+    return 1.0 / np.maximum(np.maximum(s, floor), 1e-12 * top)
 
 
 def design_weights(k, Q, points, q_d, V_d, b, *, n_widen: int = 2, floor: float = _FLOOR) -> np.ndarray:
@@ -272,10 +283,11 @@ def relative_fit_error(fit: RationalApproximation, k, Q, weights=None) -> np.nda
     """Fit error relative to the size of ``Q`` at each ``k``, in the weighted norm.
 
     ``e(k) = ||W(k) o (Q~(ik) - Q(ik))||_F / ||W(k) o Q(ik)||_F`` (``o``
-    elementwise) with ``W`` the fit's weights (default
-    :func:`term_scale_weights`).  Unlike the per-term maximum error, a tiny
-    term cannot dominate it: a value of 0.01 means the approximation is
-    off by 1 % of what the aerodynamics is at that ``k``.
+    elementwise) with ``W`` the fit's weights, default ``W = 1`` (the plain
+    Frobenius norm: error relative to the size of ``Q``).  Unlike the
+    per-term maximum error, a tiny term cannot dominate it: a value of 0.01
+    means the approximation is off by 1 % of what the aerodynamics is at
+    that ``k``, in the norm that decided the fit.
 
     Returns
     -------
@@ -290,7 +302,7 @@ def relative_fit_error(fit: RationalApproximation, k, Q, weights=None) -> np.nda
     True
     """
     QQ = np.asarray(Q, dtype=complex)
-    W = term_scale_weights(QQ)[None] if weights is None else np.asarray(weights, dtype=float)
+    W = np.ones(QQ.shape[1:]) if weights is None else np.asarray(weights, dtype=float)
     W = np.broadcast_to(W, QQ.shape)
     diff = np.linalg.norm((W * (fit.evaluate(np.asarray(k, dtype=float)) - QQ)).reshape(QQ.shape[0], -1), axis=1)
     size = np.linalg.norm((W * QQ).reshape(QQ.shape[0], -1), axis=1)
