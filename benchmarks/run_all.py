@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-SCRIPTS = ["bench_build.py", "bench_query.py", "bench_rfa.py", "bench_flutter.py", "bench_stability.py", "bench_closed_loop.py",
+SCRIPTS = ["bench_build.py", "bench_query.py", "bench_rfa.py", "bench_rfa_auto.py", "bench_flutter.py", "bench_stability.py", "bench_closed_loop.py",
            "bench_dlm.py"]
 
 if __name__ == "__main__":

@@ -39,9 +39,11 @@ wing examples:
    flutter (Eq. 14, :func:`app.numerics.stability.flutter_sweep`) agrees
    with p-k at every design point within ``tolerance`` in ``q_F`` and in
    ``omega_F``, up to ``max_lags``.  Past the cap Roger's fit
-   (:func:`app.numerics.rfa.fit_roger`, ``roger_lags`` roots, same weights)
-   is checked the same way and kept if it is closer; the certificate states
-   which fit was kept and whether it passed.
+   (:func:`app.numerics.rfa.fit_roger`, same weights and constraints) with
+   ``m = 4, 5, ...`` roots up to ``max_roger_lags`` is checked the same way; past both caps the last fit tried is kept.  The certificate states
+   which fit was kept and whether it passed.  Each candidate is screened
+   first (the root nearest ``i omega_F`` at ``q_F (1 -/+ tolerance)``, two
+   eigenvalue solves per design point); only one that passes is swept.
 
 Conventions: ``Q`` in the internal Eq. 14 sign, ``k = omega b / V`` with
 ``b`` the reference semichord, ``q`` and ``V`` in the caller's units.
@@ -314,7 +316,7 @@ def relative_fit_error(fit: RationalApproximation, k, Q, weights=None) -> np.nda
 # --------------------------------------------------------------------------
 #: Reduced frequencies of the lowest basic mode, as fractions of ``k_max``,
 #: that fix the airspeeds of the derived design flights.
-_DERIVED_K1 = (1.0 / 10.0, 1.0 / 30.0)
+_DERIVED_K1 = (1.0 / 20.0, 1.0 / 40.0)
 #: Upper end of the derived dynamic-pressure range, in units of the static
 #: aerodynamic-stiffness scale ``q_s``.
 _DERIVED_Q = 4.0
@@ -325,10 +327,10 @@ def default_design_flights(GK, Q0, omega_1: float, b: float, k_max: float) -> li
 
     Two non-matched sweeps (fixed ``V``, variable ``q``), unit-free:
 
-    * airspeeds ``V_j = omega_1 b / (c_j k_max)`` with ``c_j = 1/16, 1/48``:
-      the lowest basic mode at 6 % and 2 % of the table's largest ``k``, so
+    * airspeeds ``V_j = omega_1 b / (c_j k_max)`` with ``c_j = 1/20, 1/40``:
+      the lowest basic mode at 5 % and 2.5 % of the table's largest ``k``, so
       the flutter couplings of the lower modes fall inside the table at two
-      airspeeds a factor of 3 apart;
+      airspeeds a factor of 2 apart;
     * ``q`` from 0 to ``4 q_s`` with ``q_s = 1 / max |eig(GK^-1 Re Q(0))|``,
       the dynamic pressure at which the static aerodynamic stiffness reaches
       the structural stiffness of the most affected mode shape.
@@ -346,7 +348,7 @@ def default_design_flights(GK, Q0, omega_1: float, b: float, k_max: float) -> li
     >>> import numpy as np
     >>> fl = default_design_flights(np.diag([1.0, 4.0]), np.diag([-0.5, 0.1]), 1.0, 1.0, 1.5)
     >>> [round(f["V"], 2) for f in fl], fl[0]["q_range"]
-    ([10.67, 32.0], (0.0, 8.0))
+    ([13.33, 26.67], (0.0, 8.0))
     """
     ev = np.linalg.eigvals(np.linalg.solve(np.asarray(GK, dtype=float), np.real(np.asarray(Q0))))
     top = float(np.abs(ev).max()) if ev.size else 0.0
@@ -360,10 +362,36 @@ def default_design_flights(GK, Q0, omega_1: float, b: float, k_max: float) -> li
 # --------------------------------------------------------------------------
 # Flutter at the design points
 # --------------------------------------------------------------------------
+#: Sweep points of the p-k design passes (each crossing is then located to ``q_rtol``).
+_PK_POINTS = 31
+#: The state-space check sweeps up to this multiple of the largest design q_F.
+_Q_MARGIN = 1.25
+
+
 def _pk_design(points, k, Q, b, flight):
     from app.numerics.stability import pk_flutter
 
-    return [pk_flutter(p.GM, p.GB, p.GK, k, Q, b, **flight).flutter for p in points]
+    kw = {"n_points": _PK_POINTS, **flight}
+    return [pk_flutter(p.GM, p.GB, p.GK, k, Q, b, **kw).flutter for p in points]
+
+
+def _check_flight(flight: dict, pk_row) -> dict:
+    """The design flight cut to just above the largest p-k q_F (when every point has one).
+
+    A state-space flutter below the p-k one is still found; one far above it
+    would fail the check anyway, so the rest of the range is not swept.
+    """
+    if not pk_row or any(f is None for f in pk_row):
+        return flight
+    q_top = _Q_MARGIN * max(f.q for f in pk_row)
+    out = {key: v for key, v in flight.items() if key != "V_range"}
+    if flight.get("V_range") is not None:
+        lo = 0.5 * flight["rho"] * float(flight["V_range"][0]) ** 2
+        hi = 0.5 * flight["rho"] * float(flight["V_range"][1]) ** 2
+    else:
+        lo, hi = (float(x) for x in flight["q_range"])
+    out["q_range"] = (lo, min(hi, max(q_top, lo * (1.0 + 1e-6) + 1e-300)))
+    return out
 
 
 def _state_space(points, fit, b, k_range, flight, q_rtol):
@@ -387,7 +415,7 @@ def _check(fit, points, b, k_range, flights, pk, tol, *, stop_on_fail=False):
     """
     rows, ok_all, worst = [], True, 0.0
     for fi, flight in enumerate(flights):
-        q_ss, w_ss = _state_space(points, fit, b, k_range, flight, _Q_RTOL * tol)
+        q_ss, w_ss = _state_space(points, fit, b, k_range, _check_flight(flight, pk[fi]), _Q_RTOL * tol)
         for pi, f in enumerate(pk[fi]):
             if f is None:
                 ok = not np.isfinite(q_ss[pi])
@@ -404,6 +432,34 @@ def _check(fit, points, b, k_range, flights, pk, tol, *, stop_on_fail=False):
         if stop_on_fail and not ok_all:
             break
     return rows, ok_all, worst
+
+
+def _screen(fit, points, b, flights, pk, tol) -> bool:
+    """Cheap necessary condition: the state-space root nearest ``i omega_F`` crosses within tolerance.
+
+    At ``q_F (1 -/+ tol)`` of every p-k flutter point the Eq. 14 root nearest
+    ``i omega_F`` must lie left / right of the axis with ``|omega / omega_F
+    - 1| <= tol``.  Two eigenvalue solves per point instead of a tracked
+    sweep; only a fit that passes is swept (which also finds crossings of
+    other branches below ``q_F``).
+    """
+    from app.numerics.statespace import AeroelasticSystem, FlightConditions
+
+    for fi, flight in enumerate(flights):
+        for pi, f in enumerate(pk[fi]):
+            if f is None:
+                continue
+            p = points[pi]
+            q = np.array([f.q * (1.0 - tol), f.q * (1.0 + tol)])
+            if flight["condition"] == "matched":
+                fc = FlightConditions.matched_from_q(q, flight["rho"])
+            else:
+                fc = FlightConditions.nonmatched(q, flight["V"])
+            lam = np.linalg.eigvals(AeroelasticSystem.from_rfa(p.GM, p.GB, p.GK, fit, b).state_matrices(fc))
+            near = lam[np.arange(2), np.argmin(np.abs(lam - 1j * f.omega), axis=1)]
+            if not (near[0].real < 0.0 < near[1].real and np.all(np.abs(near.imag / f.omega - 1.0) <= tol)):
+                return False
+    return True
 
 
 def _num(x):
@@ -497,13 +553,17 @@ def fit_auto(
     tried = []
     best = None
 
-    def consider(fit, label):  # noqa: ANN001, ANN202
+    def consider(fit):  # noqa: ANN001, ANN202
         nonlocal best
+        entry = dict(method=fit.method, n_lags=int(fit.lag_roots.size), n_aero_states=int(fit.n_states))
+        if not _screen(fit, points, b, flights, pk, tolerance):
+            tried.append({**entry, "passed": False, "check": "nearest root at q_F (1 -/+ tolerance)"})
+            best = (fit, None, np.inf, False)
+            return False
         rows, ok, worst = _check(fit, points, b, k_range, flights, pk, tolerance, stop_on_fail=True)
-        tried.append(dict(method=fit.method, n_lags=int(fit.lag_roots.size), n_aero_states=int(fit.n_states),
-                          worst_ratio=_num(worst), passed=bool(ok)))
-        if best is None or (ok and not best[3]) or (ok == best[3] and worst < best[2]):
-            best = (fit, rows, worst, ok)
+        tried.append({**entry, "passed": bool(ok), "check": "state-space sweep", "worst_ratio": _num(worst)})
+        # Past the caps the last fit tried (the most lags) is kept.
+        best = (fit, rows, worst, ok)
         return ok
 
     done = False
@@ -513,7 +573,7 @@ def fit_auto(
                                     extrapolate_Q0=extrapolate_Q0, max_iter=max_iter, tol=tol)
         except ValueError:
             break  # more lags than the table can determine
-        if consider(fit, "minimum_state"):
+        if consider(fit):
             done = True
             break
     fallback = None
@@ -525,12 +585,12 @@ def fit_auto(
                                 weights=W, zero_A2_columns=zero_A2_columns, extrapolate_Q0=extrapolate_Q0)
             except ValueError:
                 break
-            if consider(fit, "roger"):
+            if consider(fit):
                 break
     if best is None:
         raise ValueError("k: the table supports no rational approximation with these settings")
     fit, rows, worst, ok = best
-    if len(rows) < len(flights) * len(points):
+    if rows is None or len(rows) < len(flights) * len(points):
         rows, ok, worst = _check(fit, points, b, k_range, flights, pk, tolerance)
     design = []
     for row in rows:
@@ -557,7 +617,8 @@ def fit_auto(
         choice = (f"Roger with {fit.lag_roots.size} lags ({fit.n_states} states): Minimum-State up to "
                   f"{max_lags} lags did not meet the tolerance")
     if not ok:
-        choice += f"; the closest fit misses the {tolerance:.2%} tolerance at some design points"
+        choice += (f"; this last fit tried misses the {tolerance:.2%} tolerance at some design points "
+                   "(raise max_lags or max_roger_lags, or loosen the tolerance)")
     cert = {
         "tolerance": float(tolerance),
         "passed": bool(ok),
