@@ -80,7 +80,7 @@ DEFAULT_TOLERANCE = 2.5e-3
 #: Default cap on the number of Minimum-State lag roots.
 DEFAULT_MAX_LAGS = 8
 #: Default cap on the Roger lag roots of the fallback (``n`` states each).
-DEFAULT_ROGER_LAGS = 6
+DEFAULT_ROGER_LAGS = 8
 #: Lower bound of the physical factor (relative to its peak), as in
 #: :func:`app.numerics.rfa.physical_weights`.
 _FLOOR = 0.03
@@ -443,23 +443,88 @@ def _screen(fit, points, b, flights, pk, tol) -> bool:
     sweep; only a fit that passes is swept (which also finds crossings of
     other branches below ``q_F``).
     """
-    from app.numerics.statespace import AeroelasticSystem, FlightConditions
-
     for fi, flight in enumerate(flights):
         for pi, f in enumerate(pk[fi]):
             if f is None:
                 continue
-            p = points[pi]
-            q = np.array([f.q * (1.0 - tol), f.q * (1.0 + tol)])
-            if flight["condition"] == "matched":
-                fc = FlightConditions.matched_from_q(q, flight["rho"])
-            else:
-                fc = FlightConditions.nonmatched(q, flight["V"])
-            lam = np.linalg.eigvals(AeroelasticSystem.from_rfa(p.GM, p.GB, p.GK, fit, b).state_matrices(fc))
+            lam = _roots(fit, points[pi], b, flight, [f.q * (1.0 - tol), f.q * (1.0 + tol)])
             near = lam[np.arange(2), np.argmin(np.abs(lam - 1j * f.omega), axis=1)]
             if not (near[0].real < 0.0 < near[1].real and np.all(np.abs(near.imag / f.omega - 1.0) <= tol)):
                 return False
     return True
+
+
+def _roots(fit, point, b, flight, q):
+    """Eq. 14 eigenvalues of one design point at the dynamic pressures ``q`` (ascending)."""
+    from app.numerics.statespace import AeroelasticSystem, FlightConditions
+
+    q = np.asarray(q, dtype=float)
+    if flight["condition"] == "matched":
+        fc = FlightConditions.matched_from_q(q, flight["rho"])
+    else:
+        fc = FlightConditions.nonmatched(q, flight["V"])
+    return np.linalg.eigvals(AeroelasticSystem.from_rfa(point.GM, point.GB, point.GK, fit, b).state_matrices(fc))
+
+
+def _branch_crossing(fit, point, b, flight, f, max_steps: int = 40):
+    """``(q, omega)`` where the Eq. 14 root followed from the one nearest ``i omega_F`` at ``q_F`` crosses.
+
+    The root is followed by nearest neighbour in small steps of ``q`` away
+    from the p-k ``q_F`` until its real part changes sign (within a factor
+    of 2 of ``q_F``), then the crossing is located by regula falsi.  Used
+    for the certificate of a fit that failed its check, where a full sweep
+    would cost more than the answer is worth; ``(nan, nan)`` when the
+    branch does not cross nearby.
+    """
+    def follow(q, lam_prev):
+        lam = _roots(fit, point, b, flight, [q])[0]
+        return lam[np.argmin(np.abs(lam - lam_prev))]
+
+    qa, la = f.q, follow(f.q, 1j * f.omega)
+    direction = -1.0 if la.real > 0 else 1.0
+    step = 0.01
+    qb, lb = qa, la
+    for _ in range(max_steps):
+        q_new = qa * (1.0 + direction * step)
+        if not (0.5 * f.q <= q_new <= 2.0 * f.q):
+            return float("nan"), float("nan")
+        lb = follow(q_new, la)
+        qb = q_new
+        if np.sign(lb.real) != np.sign(la.real):
+            break
+        qa, la = qb, lb
+        step *= 1.5
+    else:
+        return float("nan"), float("nan")
+    for _ in range(30):
+        qc = qa - la.real * (qb - qa) / (lb.real - la.real)
+        lc = follow(qc, la if abs(qc - qa) < abs(qc - qb) else lb)
+        if abs(qb - qa) <= 1e-9 * f.q or lc.real == 0.0:
+            break
+        if np.sign(lc.real) == np.sign(la.real):
+            qa, la = qc, lc
+        else:
+            qb, lb = qc, lc
+    return float(qc), float(abs(lc.imag))
+
+
+def _local_rows(fit, points, b, flights, pk, tol):
+    """Certificate rows of a fit that failed, from :func:`_branch_crossing` (no sweep)."""
+    rows, worst = [], 0.0
+    for fi, flight in enumerate(flights):
+        for pi, f in enumerate(pk[fi]):
+            if f is None:
+                rows.append(dict(flight=fi, point=pi, pk=None, q_ss=np.nan, w_ss=np.nan, dq=None, dw=None, ok=None,
+                                 note="no p-k flutter; state space not swept"))
+                continue
+            q_ss, w_ss = _branch_crossing(fit, points[pi], b, flight, f)
+            dq = q_ss / f.q - 1.0 if np.isfinite(q_ss) else np.inf
+            dw = w_ss / f.omega - 1.0 if np.isfinite(w_ss) else np.inf
+            ok = abs(dq) <= tol and abs(dw) <= tol
+            rows.append(dict(flight=fi, point=pi, pk=f, q_ss=q_ss, w_ss=w_ss, dq=dq, dw=dw, ok=ok,
+                             note="crossing of the root nearest the p-k flutter root"))
+            worst = max(worst, max(abs(dq), abs(dw)) / tol)
+    return rows, worst
 
 
 def _num(x):
@@ -590,8 +655,9 @@ def fit_auto(
     if best is None:
         raise ValueError("k: the table supports no rational approximation with these settings")
     fit, rows, worst, ok = best
-    if rows is None or len(rows) < len(flights) * len(points):
-        rows, ok, worst = _check(fit, points, b, k_range, flights, pk, tolerance)
+    if not ok:
+        # A failed fit is described without a full sweep (bounded cost).
+        rows, worst = _local_rows(fit, points, b, flights, pk, tolerance)
     design = []
     for row in rows:
         p, f = points[row["point"]], row["pk"]
@@ -609,7 +675,8 @@ def fit_auto(
             "n_lags": int(fit.lag_roots.size),
             "k_f": float(k_f),
             "q_d": None if f is None else float(f.q),
-            "passed": bool(row["ok"]),
+            "passed": None if row["ok"] is None else bool(row["ok"]),
+            **({"note": row["note"]} if "note" in row else {}),
         })
     if fit.method == "minimum_state":
         choice = f"Minimum-State with {fit.lag_roots.size} lags"

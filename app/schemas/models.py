@@ -158,7 +158,7 @@ class RfaSettings(BaseModel):
     tol: float = Field(1e-6, gt=0, lt=1)
     tolerance: float = Field(0.0025, gt=0, le=0.2, description="auto: relative tolerance on q_F and on ω_F (p-k vs state space).")
     max_lags: int = Field(8, ge=2, le=24, description="auto: cap on the Minimum-State lag roots (4, 6, ...).")
-    max_roger_lags: int = Field(6, ge=1, le=10, description="auto: cap on the Roger fallback's lag roots (n_modes states each).")
+    max_roger_lags: int = Field(8, ge=1, le=10, description="auto: cap on the Roger fallback's lag roots (n_modes states each).")
     design_flight: Flight | None = Field(
         None, description="auto: the flight envelope the certificate covers (as a flutter query's 'flight'). "
                           "Default: two non-matched sweeps derived from the basic system (stated in the certificate).",

@@ -109,6 +109,43 @@ def test_no_rfa_settings_builds_certified_auto_fit_matching_direct_flutter(clien
         assert f["omega_rad_s"] == pytest.approx(d.omega, rel=0.005), f"k_theta ratio {r}"
 
 
+def test_high_aspect_ratio_wing_without_rfa_settings(client, ctx):  # noqa: ANN001
+    # Twice the span, torsion (2.3 Hz) close to the first bending mode (1.4 Hz): bending-torsion
+    # flutter at k = 0.16-0.17, 12-13 m/s.  No RFA settings; spring range 0.03-20x nominal.
+    import json
+
+    from app.examples.wing import make_wing_store
+    from app.examples.wing_aero import default_k_table, reference_semichord, wing_gaf
+    from tests.helpers import upload_structure
+
+    wing = make_wing_store(semispan=2.4, GJ=12.0, EI=700.0)
+    labels = json.dumps([list(map(int, x)) for x in wing.dof_labels])
+    st = upload_structure(client, wing.K, wing.M, labels=labels, name="high-aspect wing")
+    assert st.status_code in (200, 201), st.text
+    k = default_k_table()
+    files = {"file": ("gaf.npz", _npz(wing_gaf(wing, k), k, semichord=reference_semichord(wing), mach=0.0))}
+    ae = client.post("/v1/aero", files=files, data={"convention": "eq14", "basis": "physical"})
+    assert ae.status_code == 201, ae.text
+    body = _build(client, ctx, _auto_definition(st.json()["id"], wing, ae.json()["id"]))
+    cert = body["summary"]["aero"]["certificate"]
+    assert cert["passed"] is True, cert["choice"]
+    fc = flight_condition()
+    V_max = 40.0
+    for r in (0.03, 1.0, 20.0):
+        ans = client.post(f"/v1/models/{body['id']}/flutter", json={
+            "variation": {"k_theta": r * wing.k_theta},
+            "flight": {"condition": "matched", "density": fc.rho, "V_range": [0.0, V_max], "n_points": 41},
+        })
+        assert ans.status_code == 200, ans.text
+        f = ans.json()["flutter"]
+        d = direct_flutter(wing, r * wing.k_theta, q_range=(0.0, 0.5 * fc.rho * V_max**2))
+        assert f is not None and d.flutter is not None
+        # Measured: q_F -0.42 % to -0.50 %, omega_F +0.07 % (Roger fallback, 8 lags).  The certificate
+        # covers the derived design flights (flutter k 0.04-0.09), not this matched one (k 0.16).
+        assert f["dynamic_pressure"] == pytest.approx(d.q, rel=0.01), f"k_theta ratio {r}"
+        assert f["omega_rad_s"] == pytest.approx(d.omega, rel=0.005), f"k_theta ratio {r}"
+
+
 def test_certificate_says_when_the_tolerance_is_out_of_reach(client, ctx, wing_aero):  # noqa: ANN001
     # 1e-7 relative agreement between an RFA and p-k is not reachable with 4 Minimum-State lags
     # or a one-root Roger fit: the model still becomes ready, says so, and every answer warns.
