@@ -6,8 +6,9 @@ wing examples:
 
 1. **Design points.**  The caller gives the structural matrices
    ``(GM, GB, GK)`` of a few actual cases (the basic case and the ends of
-   each variation family's declared range, Eqs. 16, 17, 21) and one design
-   flight (matched or non-matched sweep).  At every design point the p-k
+   each variation family's declared range, Eqs. 16, 17, 21) and one or
+   more design flights (matched or non-matched sweeps; see
+   :func:`default_design_flights` when the envelope is unknown).  At every design point the p-k
    method (:func:`app.numerics.stability.pk_flutter`, no RFA) on the
    tabulated ``Q_bb`` gives the design flutter ``q_F``, ``V_F``, ``omega_F``
    and ``k_F = omega_F b / V_F``.
@@ -40,10 +41,16 @@ wing examples:
    with p-k at every design point within ``tolerance`` in ``q_F`` and in
    ``omega_F``, up to ``max_lags``.  Past the cap Roger's fit
    (:func:`app.numerics.rfa.fit_roger`, same weights and constraints) with
-   ``m = 4, 5, ...`` roots up to ``max_roger_lags`` is checked the same way; past both caps the last fit tried is kept.  The certificate states
+   ``m = 4, 5, ...`` roots up to ``max_roger_lags`` is checked the same
+   way; past both caps the last fit tried is kept.  The certificate states
    which fit was kept and whether it passed.  Each candidate is screened
    first (the root nearest ``i omega_F`` at ``q_F (1 -/+ tolerance)``, two
    eigenvalue solves per design point); only one that passes is swept.
+
+The caps bound the cost: at most ``max_lags / 2 - 1`` Minimum-State and
+``max_roger_lags - 3`` Roger fits, each screened by two eigenvalue solves
+per design point and flight, and one tracked sweep per flight for a fit
+that passes the screen.
 
 Conventions: ``Q`` in the internal Eq. 14 sign, ``k = omega b / V`` with
 ``b`` the reference semichord, ``q`` and ``V`` in the caller's units.
@@ -89,7 +96,7 @@ _FLOOR = 0.03
 _SNAP = 0.02
 #: Crossings are located to this fraction of the tolerance.
 _Q_RTOL = 1e-2
-#: Term scales below this fraction of the largest are raised to it.
+#: Term scales are floored at this fraction of the diagonal scales (see :func:`term_scale_weights`).
 _SCALE_FLOOR = 1e-3
 
 
