@@ -430,6 +430,7 @@ def _build_aero(ctx: Context, defn: ModelCreate, reduced, rd: ResolvedDefinition
         "semichord": row.semichord,
         "k": k.tolist(),
         "method": rfa.method,
+        "requested_method": defn.aero.rfa.method,
         "weighting": basic_aero.weighting,
         "design_dynamic_pressure": defn.aero.rfa.design_dynamic_pressure,
         "design_velocity": defn.aero.rfa.design_velocity,

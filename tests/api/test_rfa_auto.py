@@ -93,13 +93,15 @@ def test_no_rfa_settings_builds_certified_auto_fit_matching_direct_flutter(clien
             assert abs(d["q_difference"]) <= cert["tolerance"] and abs(d["omega_difference"]) <= cert["tolerance"]
             assert d["n_lags"] == cert["n_lags"] and d["k_f"] == cert["k_f"]
     assert cert["method"] in ("minimum_state", "roger") and aero["method"] == cert["method"]
+    assert aero["requested_method"] == "auto" and aero["weighting"] == "physical_design_points"
     # The relative fit error is a fraction of |Q| at each k, not a ratio of tiny terms.
     assert 0 <= aero["fit_relative_error_max"] < 0.05
     # Modes at the soft end of the spring range by default.
     assert body["summary"]["modes_at"]["k_theta"] == pytest.approx(RANGE[0] * wing.k_theta)
 
     mid = body["id"]
-    # Issue tolerance against the direct full-order, exact-aerodynamics flutter: 1 % in q_F, 0.5 % in omega_F.
+    # Tolerance against the direct full-order, exact-aerodynamics flutter: 1 % in q_F, 0.5 % in omega_F.
+    # Measured: q_F +0.04 % to +0.07 %, omega_F <= +0.05 % (Roger fallback, 6 lags).
     for r in (0.03, 0.035, 1.0, 20.0):
         ans = _matched_flutter(client, mid, r * wing.k_theta)
         assert ans["warnings"] == []
