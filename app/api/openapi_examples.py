@@ -359,6 +359,7 @@ _STATE_SPACE = {
     "states": ["xi_1", "xi_2", "xi_3"],
     "inputs": None,
     "A": [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]],
+    "warnings": [],
 }
 
 _FREQUENCY_RESPONSE = {

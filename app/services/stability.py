@@ -253,6 +253,7 @@ def state_space(ctx: Context, tenant_id: str, model_id: str, body: StateSpaceQue
         "states": states,
         "inputs": "[u, u', u''] for the control/gust columns" if "B" in out else None,
         **{k: v for k, v in out.items()},
+        "warnings": rfa_warnings(entry),
     }
 
 
