@@ -41,8 +41,9 @@ wing examples:
    with p-k at every design point within ``tolerance`` in ``q_F`` and in
    ``omega_F``, up to ``max_lags``.  Past the cap Roger's fit
    (:func:`app.numerics.rfa.fit_roger`, same weights and constraints) with
-   ``m = 4, 5, ...`` roots up to ``max_roger_lags`` is checked the same
-   way; past both caps the last fit tried is kept.  The certificate states
+   ``m = 4, 5, ...`` roots up to ``max_roger_lags`` (and at most
+   ``MAX_ROGER_STATES`` aerodynamic states) is checked the same way; past
+   both caps the last fit tried is kept.  The certificate states
    which fit was kept and whether it passed.  Each candidate is screened
    first (the root nearest ``i omega_F`` at ``q_F (1 -/+ tolerance)``, two
    eigenvalue solves per design point); only one that passes is swept.
@@ -88,6 +89,9 @@ DEFAULT_TOLERANCE = 2.5e-3
 DEFAULT_MAX_LAGS = 8
 #: Default cap on the Roger lag roots of the fallback (``n`` states each).
 DEFAULT_ROGER_LAGS = 8
+#: Roger fits with more aerodynamic states than this are not tried (cost of
+#: every later Eq. 14 eigenvalue solve).
+MAX_ROGER_STATES = 256
 #: Lower bound of the physical factor (relative to its peak), as in
 #: :func:`app.numerics.rfa.physical_weights`.
 _FLOOR = 0.03
@@ -648,10 +652,12 @@ def fit_auto(
         if consider(fit):
             done = True
             break
-    fallback = None
     if not done:
-        fallback = "roger"
         for m in _lag_sequence(min(4, int(max_roger_lags)), int(max_roger_lags), 1):
+            if m * QQ.shape[1] > MAX_ROGER_STATES:
+                tried.append(dict(method="roger", n_lags=m, n_aero_states=m * QQ.shape[1], passed=False,
+                                  check=f"not tried: more than {MAX_ROGER_STATES} aerodynamic states"))
+                break
             try:
                 fit = fit_roger(k2, Q2, default_lag_roots(float(kk.max()), m), constraints="k0_kf", k_f=k_f,
                                 weights=W, zero_A2_columns=zero_A2_columns, extrapolate_Q0=extrapolate_Q0)
@@ -662,6 +668,7 @@ def fit_auto(
     if best is None:
         raise ValueError("k: the table supports no rational approximation with these settings")
     fit, rows, worst, ok = best
+    fallback = "roger" if fit.method == "roger" else None
     if not ok:
         # A failed fit is described without a full sweep (bounded cost).
         rows, worst = _local_rows(fit, points, b, flights, pk, tolerance)

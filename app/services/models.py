@@ -23,6 +23,9 @@ from app.services.structures import get_structure, load_structure_arrays
 
 Progress = Callable[[str, float], None]
 
+#: Design points of the automatic RFA (basic case + both ends of each declared range) allowed per model.
+MAX_AUTO_DESIGN_POINTS = 9
+
 
 def definition_hash(defn: ModelCreate) -> str:
     payload = json.dumps(defn.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
@@ -184,6 +187,11 @@ def check_aero(ctx: Context, tenant_id: str, defn: ModelCreate, n_dof: int, *, m
         raise InvalidInput(f"the table has no k = 0 (lowest k = {k[0]:g}); set q0 to 'extrapolate' "
                            "or upload a table with k = 0", field="aero.rfa.q0")
     if defn.aero.rfa.method == "auto":
+        n_points = 1 + 2 * sum(v.range is not None for v in defn.variations)
+        if n_points > MAX_AUTO_DESIGN_POINTS:
+            raise InvalidInput(f"the automatic fit runs p-k and state space at the basic case and both ends of every "
+                               f"declared range: {n_points} design points exceed the limit of {MAX_AUTO_DESIGN_POINTS} "
+                               "(declare ranges on fewer variations, or choose the fit by hand)", field="variations")
         if k.size < 4:
             raise InvalidInput(f"the automatic fit runs p-k on the table, which needs at least 4 reduced "
                                f"frequencies (the table has {k.size})", field="aero.rfa.method")

@@ -173,6 +173,10 @@ def test_auto_refuses_hand_settings_and_roger_uses_k_f(client, ctx, wing_aero): 
     bad["variations"][0]["range"] = [10.0, 5.0]
     is_problem(client.post("/v1/models", json=bad), 422, "range")
     bad = _auto_definition(st_id, wing, aero_id)
+    extra = {"kind": "mass", "sites": [{"dof": 3}], "nominal": 0.0, "range": [0.0, 1.0]}
+    bad["variations"] += [{**extra, "name": f"m{i}"} for i in range(4)]  # 1 + 2 x 5 design points > 9
+    is_problem(client.post("/v1/models", json=bad), 422, "variations")
+    bad = _auto_definition(st_id, wing, aero_id)
     bad["modes_at"] = {"nope": 1.0}
     is_problem(client.post("/v1/models", json=bad), 422, "modes_at")
 
