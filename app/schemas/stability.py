@@ -7,66 +7,9 @@ from typing import Annotated, Literal
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from app.schemas.examples import request_examples
-from app.schemas.models import LawSpec
+from app.schemas.models import FLIGHT_MAX, FLIGHT_MIN, Flight, LawSpec, Velocity
 
-FLIGHT_MAX = 1e50
-"""Largest accepted velocity, density or dynamic pressure; smallest positive velocity or density is
-1/FLIGHT_MAX. Beyond them q b/V, q b²/V² and ½ρV² (Eq. 14) overflow double precision or lose every
-digit, whatever consistent units are used."""
-FLIGHT_MIN = 1e-50
-
-
-def _in_flight_range(x: float) -> float:
-    if not FLIGHT_MIN <= x <= FLIGHT_MAX:
-        raise ValueError(f"must be between {FLIGHT_MIN:g} and {FLIGHT_MAX:g}")
-    return x
-
-
-Velocity = Annotated[float, AfterValidator(_in_flight_range)]
-
-
-class Flight(BaseModel):
-    """Flight conditions swept: fixed V with variable q, or fixed density with variable V."""
-
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-    condition: Literal["nonmatched", "matched"] = Field(
-        "nonmatched", description="nonmatched: fixed velocity, variable q (the paper's root loci); matched: fixed density."
-    )
-    velocity: float | None = Field(None, description="Fixed V (nonmatched), in your length/time units.")
-    density: float | None = Field(None, description="Fixed ρ (matched), in your mass/length³ units.")
-    q_range: list[float] | None = Field(None, min_length=2, max_length=2, description="[q_min, q_max] dynamic pressure.")
-    V_range: list[float] | None = Field(None, min_length=2, max_length=2, description="[V_min, V_max] (matched).")
-    n_points: int | None = Field(None, ge=5, le=2000, description="Initial grid points (refined adaptively); default per method.")
-
-    @model_validator(mode="after")
-    def _check(self) -> "Flight":
-        for name in ("q_range", "V_range"):
-            r = getattr(self, name)
-            if r is not None:
-                lo, hi = r
-                if not (lo == lo and hi == hi) or lo < 0 or hi <= lo:
-                    raise ValueError(f"{name}: must be [low, high] with 0 <= low < high")
-        for name in ("velocity", "density"):
-            x = getattr(self, name)
-            if x is not None and not FLIGHT_MIN <= x <= FLIGHT_MAX:
-                raise ValueError(f"{name}: must be between {FLIGHT_MIN:g} and {FLIGHT_MAX:g}")
-        for name in ("q_range", "V_range"):
-            r = getattr(self, name)
-            if r is not None and r[1] > FLIGHT_MAX:
-                raise ValueError(f"{name}: the upper end must be at most {FLIGHT_MAX:g}")
-        if self.condition == "nonmatched":
-            if self.velocity is None:
-                raise ValueError("velocity: nonmatched conditions need a fixed velocity")
-            if self.q_range is None:
-                raise ValueError("q_range: nonmatched conditions need q_range")
-            if self.V_range is not None:
-                raise ValueError("V_range: only for matched conditions")
-        else:
-            if self.density is None:
-                raise ValueError("density: matched conditions need a fixed density")
-            if (self.q_range is None) == (self.V_range is None):
-                raise ValueError("q_range: matched conditions need exactly one of q_range or V_range")
-        return self
+__all__ = ["FLIGHT_MAX", "FLIGHT_MIN", "Flight", "Velocity"]  # defined with the model schemas (a model's design flight)
 
 
 class FlutterQuery(BaseModel):

@@ -51,6 +51,12 @@ def _need_aero(entry: CachedModel) -> None:
         raise Conflict("this model has no aerodynamics; define it with an 'aero' section", field="model_id")
 
 
+def rfa_warnings(entry: CachedModel) -> list[str]:
+    """Warnings every stability answer of the model carries (an automatic RFA that missed its tolerance)."""
+    w = getattr(entry.aero, "warning", "") if entry.aero is not None else ""
+    return [w] if w else []
+
+
 def _flight_kwargs(f: Flight) -> dict[str, Any]:
     kw: dict[str, Any] = {"condition": f.condition}
     if f.n_points is not None:
@@ -201,6 +207,7 @@ def flutter(ctx: Context, tenant_id: str, model_id: str, body: FlutterQuery) -> 
         "crossings": crossings,
         "spurious": [crossing_out(c) for c in res.spurious],
         "k_range": list(entry.aero.k_range),
+        "warnings": rfa_warnings(entry),
     }
     if body.estimates:
         from app.services.flutter_trust import estimate_warnings
@@ -248,6 +255,7 @@ def root_locus(ctx: Context, tenant_id: str, model_id: str, body: RootLocusQuery
         "velocity": np.broadcast_to(locus.V, locus.q.shape).tolist(),
         "branches": branches,
         "unresolved_steps": int(locus.unresolved_steps),
+        "warnings": rfa_warnings(entry),
     }
 
 
@@ -282,6 +290,7 @@ def state_space(ctx: Context, tenant_id: str, model_id: str, body: StateSpaceQue
         "states": states,
         "inputs": "[u, u', u''] for the control/gust columns" if "B" in out else None,
         **{k: v for k, v in out.items()},
+        "warnings": rfa_warnings(entry),
     }
 
 
@@ -386,6 +395,8 @@ def sweep(ctx: Context, tenant_id: str, model_id: str, body: SweepQuery, *, sync
                            "all_parameters": entry.names, "units": _model_units(ctx, tenant_id, model_id, entry)}
     out.update(sweep_points_json(sweep_points(ctx, entry, vals, frequencies=body.frequencies, n_modes=body.n_modes,
                                               flutter=body.flutter, progress=progress)))
+    if body.flutter is not None:
+        out["warnings"] = rfa_warnings(entry)
     return out
 
 

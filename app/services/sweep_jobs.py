@@ -116,6 +116,7 @@ def _run_top(ctx: Context, lease: jobq.Lease, progress: Progress) -> bool:
     entry = load_reduced(ctx, lease.tenant_id, lease.model_id)
     what, vals, head = _points(entry, lease.kind, lease.params)
     head["units"] = stab._model_units(ctx, lease.tenant_id, lease.model_id, entry)
+    head["warnings"] = stab.rfa_warnings(entry)
     size = ctx.settings.sweep_part_points
     if vals.shape[0] > size:
         return jobq.fan_out(ctx, lease, PART_KIND[lease.kind], part_ranges(vals.shape[0], size))
@@ -132,9 +133,12 @@ def _store(ctx: Context, kind: str, model_id: str, params: dict[str, Any], vals:
            points: dict[str, np.ndarray]) -> tuple[dict[str, Any], tuple[str, int] | None]:
     """The job's JSON result and, for Monte-Carlo, the blob (sha, size) holding every sample."""
     if kind == "sweep":
-        return ({"model_id": model_id, "parameters": head["parameters"], "shape": head["shape"],
-                 "values": vals.tolist(), "all_parameters": head["all_parameters"], "units": head["units"],
-                 **stab.sweep_points_json(points)}, None)
+        out = {"model_id": model_id, "parameters": head["parameters"], "shape": head["shape"],
+               "values": vals.tolist(), "all_parameters": head["all_parameters"], "units": head["units"],
+               **stab.sweep_points_json(points)}
+        if "q_F" in points:
+            out["warnings"] = head["warnings"]
+        return out, None
     result = monte_carlo_result(model_id, MonteCarloQuery.model_validate(params), vals, head, points)
     return result, ctx.blobs.put_arrays({"values": vals, **points})
 
@@ -191,6 +195,7 @@ def _run_merge(ctx: Context, lease: jobq.Lease, progress: Progress) -> bool:
     entry = load_reduced(ctx, lease.tenant_id, lease.model_id)
     _what, vals, head = _points(entry, parent.kind, parent.params)
     head["units"] = stab._model_units(ctx, lease.tenant_id, lease.model_id, entry)
+    head["warnings"] = stab.rfa_warnings(entry)
     result, blob = _store(ctx, parent.kind, parent.model_id, parent.params, vals, head, points)
 
     def apply(s) -> None:  # noqa: ANN001
@@ -226,6 +231,7 @@ def monte_carlo_result(model_id: str, mc: MonteCarloQuery, vals: np.ndarray, hea
         "parameters": head["parameters"],
         "all_parameters": head["all_parameters"],
         "units": head["units"],
+        "warnings": head["warnings"],
         "n_samples": int(vals.shape[0]),
         "sampling": head["sampling"],
         "seed": mc.seed,
