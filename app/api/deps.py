@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from fastapi import Depends, Request, Security
+from typing import Annotated
+
+from fastapi import Depends, Header, Request, Security
 from fastapi.concurrency import run_in_threadpool
 from fastapi.security import APIKeyHeader
 
@@ -49,6 +51,9 @@ def content_type(*allowed: str):  # noqa: ANN201
 
     return check
 
+
+IdempotencyKey = Annotated[str | None, Header(description="Retries with the same key return the same job.")]
+"""The ``Idempotency-Key`` header of an operation that queues a job."""
 
 JSON_BODY = [Depends(content_type("application/json"))]
 """Route dependencies of an operation with a JSON body."""

@@ -7,7 +7,7 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, Header, Query, Response
 
-from app.api.deps import JSON_BODY, get_ctx, get_principal
+from app.api.deps import JSON_BODY, IdempotencyKey, get_ctx, get_principal
 from app.api.openapi_docs import content
 from app.api.pagination import Limit, Offset, page
 from app.db.models import Job, Model
@@ -130,7 +130,7 @@ def create_validation(
     model_id: str,
     body: ValidationRequest,
     response: Response,
-    idempotency_key: Annotated[str | None, Header(description="Retries with the same key return the same job.")] = None,
+    idempotency_key: IdempotencyKey = None,
     principal: Principal = Depends(get_principal),
     ctx: Context = Depends(get_ctx),
 ) -> JobOut:
@@ -154,15 +154,21 @@ def create_validation(
     entry = queries.load_reduced(ctx, principal.tenant_id, model_id)
     # The FM solve of the case refuses what the full-order check would (an indefinite actual mass).
     queries.solve_checked(entry, queries.values_matrix(entry, variation=body.variation), "variation")
-    job = enqueue_once(ctx, principal.tenant_id, "validate", model_id, body.model_dump(mode="json"),
-                       idempotency_key, f"POST /v1/models/{model_id}/validations")
-    response.headers["Location"] = f"/v1/jobs/{job.id}"
-    return job
+    return enqueue_once(ctx, principal.tenant_id, "validate", model_id, body.model_dump(mode="json"),
+                        idempotency_key, f"POST /v1/models/{model_id}/validations", response)
 
 
 def enqueue_once(ctx: Context, tenant_id: str, kind: str, model_id: str, params: dict[str, Any],
-                 idempotency_key: str | None, endpoint: str) -> JobOut:
-    """Queue a job; with an Idempotency-Key, retries return the first job."""
+                 idempotency_key: str | None, endpoint: str, response: Response | None = None) -> JobOut:
+    """Queue a job; with an Idempotency-Key, retries return the first job.  ``response`` gets its Location."""
+    job = _enqueue_once(ctx, tenant_id, kind, model_id, params, idempotency_key, endpoint)
+    if response is not None:
+        response.headers["Location"] = f"/v1/jobs/{job.id}"
+    return job
+
+
+def _enqueue_once(ctx: Context, tenant_id: str, kind: str, model_id: str, params: dict[str, Any],
+                  idempotency_key: str | None, endpoint: str) -> JobOut:
     from sqlalchemy.exc import IntegrityError
 
     from app.services import idempotency

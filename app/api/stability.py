@@ -9,7 +9,7 @@ import numpy as np
 import orjson
 from fastapi import APIRouter, Depends, Header, Query, Response
 
-from app.api.deps import JSON_BODY, get_ctx, get_principal
+from app.api.deps import JSON_BODY, IdempotencyKey, get_ctx, get_principal
 from app.api.models import enqueue_once
 from app.api.openapi_docs import content
 from app.errors import InvalidInput
@@ -123,7 +123,7 @@ def sweep_job(
     model_id: str,
     body: SweepQuery,
     response: Response,
-    idempotency_key: Annotated[str | None, Header(description="Retries with the same key return the same job.")] = None,
+    idempotency_key: IdempotencyKey = None,
     principal: Principal = Depends(get_principal),
     ctx: Context = Depends(get_ctx),
 ) -> JobOut:
@@ -131,10 +131,8 @@ def sweep_job(
     if body.flutter is not None:
         svc._need_aero(entry)
     svc.check_sweep(ctx, entry, body, model_id, synchronous=False)
-    job = enqueue_once(ctx, principal.tenant_id, "sweep", model_id, body.model_dump(mode="json"), idempotency_key,
-                       f"POST /v1/models/{model_id}/sweep-jobs")
-    response.headers["Location"] = f"/v1/jobs/{job.id}"
-    return job
+    return enqueue_once(ctx, principal.tenant_id, "sweep", model_id, body.model_dump(mode="json"), idempotency_key,
+                        f"POST /v1/models/{model_id}/sweep-jobs", response)
 
 
 @router.post("/models/{model_id}/monte-carlo", status_code=202, response_model=JobOut, dependencies=JSON_BODY,
@@ -143,7 +141,7 @@ def monte_carlo_job(
     model_id: str,
     body: MonteCarloQuery,
     response: Response,
-    idempotency_key: Annotated[str | None, Header(description="Retries with the same key return the same job.")] = None,
+    idempotency_key: IdempotencyKey = None,
     principal: Principal = Depends(get_principal),
     ctx: Context = Depends(get_ctx),
 ) -> JobOut:
@@ -155,9 +153,8 @@ def monte_carlo_job(
     it with a confidence interval.  ``GET /v1/jobs/{job_id}/download?format=csv``
     gives every sample.
     """
-    from app.services.sweep_jobs import monte_carlo_values
-
     from app.errors import PayloadTooLarge
+    from app.services.sweep_jobs import monte_carlo_values
 
     entry = load_reduced(ctx, principal.tenant_id, model_id)
     svc._need_aero(entry)
@@ -168,10 +165,8 @@ def monte_carlo_job(
                               extra={"limit": limit, "limit_name": "FICTUS_MAX_SWEEP_FLUTTER_POINTS"})
     check = body.model_copy(update={"n_samples": 16})
     monte_carlo_values(entry, check)      # names, correlation and covariance checked before queueing
-    job = enqueue_once(ctx, principal.tenant_id, "monte_carlo", model_id, body.model_dump(mode="json"),
-                       idempotency_key, f"POST /v1/models/{model_id}/monte-carlo")
-    response.headers["Location"] = f"/v1/jobs/{job.id}"
-    return job
+    return enqueue_once(ctx, principal.tenant_id, "monte_carlo", model_id, body.model_dump(mode="json"),
+                        idempotency_key, f"POST /v1/models/{model_id}/monte-carlo", response)
 
 
 @router.get("/jobs/{job_id}/download",

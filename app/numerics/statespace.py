@@ -175,19 +175,26 @@ def _assemble_paired(GM, GB, GK, A0s, A1s, A2s, D, Es, R, q, c1, c2, vb) -> np.n
     variation sits at its own dynamic pressure (crossing refinement), so
     the ``batch x n_q`` product of :func:`_assemble` would be wasted.
     """
-    n = GM.shape[-1]
-    m = R.size
-    N = 2 * n + m
-    ne = q.size
-    qa = q[:, None, None]
-    Mbar = GM + c2[:, None, None] * A2s  # Eq. 14, M_bar
-    Bbar = GB + c1[:, None, None] * A1s  # Eq. 14, B_bar
-    Kbar = GK + qa * A0s  # Eq. 14, K_bar
-    rhs = np.concatenate([Kbar, Bbar, qa * D], axis=-1)
+    Mbar, rhs = _paired_bar(GM, GB, GK, A0s, A1s, A2s, D, q, c1, c2)
     try:
         sol = np.linalg.solve(Mbar, rhs)
     except np.linalg.LinAlgError as exc:
         raise ValueError("GM: M_bar = GM + q b^2/V^2 A2 is singular") from exc
+    return _paired_state(sol, Es, R, vb)
+
+
+def _paired_bar(GM, GB, GK, A0s, A1s, A2s, D, q, c1, c2) -> tuple[np.ndarray, np.ndarray]:
+    """``M_bar`` and the right-hand side ``[K_bar B_bar qD]`` of Eq. 14 for element-wise pairs."""
+    qa = q[:, None, None]
+    Mbar = GM + c2[:, None, None] * A2s  # Eq. 14, M_bar
+    Bbar = GB + c1[:, None, None] * A1s  # Eq. 14, B_bar
+    Kbar = GK + qa * A0s  # Eq. 14, K_bar
+    return Mbar, np.concatenate([Kbar, Bbar, qa * D], axis=-1)
+
+
+def _paired_state(sol: np.ndarray, Es, R, vb) -> np.ndarray:
+    """The Eq. 14 state matrices ``(n_e, N, N)`` from ``sol = M_bar^-1 [K_bar B_bar qD]``."""
+    ne, n, N = sol.shape
     A = np.zeros((ne, N, N))
     A[:, :n, n : 2 * n] = np.eye(n)
     A[:, n : 2 * n, :] = -sol
@@ -208,13 +215,8 @@ def _assemble_paired_dq(GM, GB, GK, A0s, A1s, A2s, D, Es, R, q, c1, c2, vb, dc1,
     """
     n = GM.shape[-1]
     m = R.size
-    N = 2 * n + m
     ne = q.size
-    qa = q[:, None, None]
-    Mbar = GM + c2[:, None, None] * A2s  # Eq. 14, M_bar
-    Bbar = GB + c1[:, None, None] * A1s  # Eq. 14, B_bar
-    Kbar = GK + qa * A0s  # Eq. 14, K_bar
-    rhs = np.concatenate([Kbar, Bbar, qa * D], axis=-1)
+    Mbar, rhs = _paired_bar(GM, GB, GK, A0s, A1s, A2s, D, q, c1, c2)
     try:
         sol = np.linalg.solve(Mbar, rhs)
         drhs = np.concatenate(
@@ -223,12 +225,8 @@ def _assemble_paired_dq(GM, GB, GK, A0s, A1s, A2s, D, Es, R, q, c1, c2, vb, dc1,
         dsol = np.linalg.solve(Mbar, drhs)
     except np.linalg.LinAlgError as exc:
         raise ValueError("GM: M_bar = GM + q b^2/V^2 A2 is singular") from exc
-    A = np.zeros((ne, N, N))
-    A[:, :n, n : 2 * n] = np.eye(n)
-    A[:, n : 2 * n, :] = -sol
-    A[:, 2 * n :, n : 2 * n] = Es
-    A[:, 2 * n :, 2 * n :] = vb[:, None, None] * np.diag(R)
-    dA = np.zeros((ne, N, N))
+    A = _paired_state(sol, Es, R, vb)
+    dA = np.zeros_like(A)
     dA[:, n : 2 * n, :] = -dsol
     dA[:, 2 * n :, 2 * n :] = dvb[:, None, None] * np.diag(R)
     return A, dA
