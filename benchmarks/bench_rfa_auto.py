@@ -15,6 +15,7 @@ automatic build within 10 s on this machine.  Run::
 
 from __future__ import annotations
 
+import argparse
 import os
 import sys
 import time
@@ -71,4 +72,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    argparse.ArgumentParser(description=__doc__.split("\n")[0]).parse_args()
     main()

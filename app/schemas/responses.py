@@ -420,7 +420,7 @@ class JobSummary(_Out):
     parts_done: int = Field(0, description="Parts finished so far (progress_percent counts them).")
     error: str | None
     model_id: str | None
-    cancel_requested: bool = Field(..., description="A cancel was asked; a running job stops at its next checkpoint.")
+    cancel_requested: bool = Field(False, description="A cancel was asked; a running job stops at its next checkpoint.")
     created_at: datetime
     started_at: datetime | None
     finished_at: datetime | None

@@ -176,7 +176,7 @@ def claim(ctx: Context, owner: str, kinds: tuple[str, ...] | None = None,
             if not waiting:
                 return None
             tenant = _next_tenant(waiting, _running_by_tenant(s, now), _last_claims(s, list(waiting)), cap)
-            q = select(Job).where(*cond, Job.tenant_id == tenant).order_by(Job.priority, Job.created_at, Job.id).limit(1)
+            q = select(Job).where(*cond, Job.tenant_id == tenant).order_by(Job.priority, Job.created_at, Job.part_index, Job.id).limit(1)
             if not ctx.db.is_sqlite:
                 q = q.with_for_update(skip_locked=True)
             job = s.scalar(q)
