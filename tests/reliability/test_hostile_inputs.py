@@ -460,14 +460,19 @@ def capped(ctx, settings, tenant):  # noqa: ANN001, ANN201
 
 
 def test_html_pages_are_charged_to_the_rate_limit(capped):  # noqa: ANN001
-    client, _ctx, key, model_id = capped
+    client, ctx, key, model_id = capped
     ok = client.post("/login", data={"key": key, "next": "/models"}, follow_redirects=False)
     assert ok.status_code == 303, ok.text[:300]
+    # A slow refill (one token per 50 s), so that a page that takes seconds on a loaded
+    # machine cannot earn its next token while the test runs.
+    ctx.limiter.rate = 0.02
     for path in ("/models", f"/models/{model_id}"):
-        codes = [client.get(path).status_code for _ in range(10)]
+        ctx.limiter._state.clear()                                  # a full bucket of 3 for each path
+        t0 = time.monotonic()
+        codes = [client.get(path).status_code for _ in range(8)]
+        refilled = int(0.02 * (time.monotonic() - t0)) + 1
         assert 429 in codes, (path, codes)
-        assert codes.count(200) <= 5, (path, codes)     # the burst of 3, plus what 1/s refills meanwhile
-        time.sleep(3.5)                                   # refill the bucket for the next path
+        assert codes.count(200) <= 3 + refilled, (path, codes)     # the burst of 3, plus what refilled meanwhile
 
 
 def _held_during(monkeypatch, ctx, module, name: str) -> list[bool]:  # noqa: ANN001
