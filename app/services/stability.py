@@ -514,7 +514,7 @@ def sweep_plot(result: dict[str, Any], fmt: str) -> bytes:
 
 
 def _model_units(ctx: Context, tenant_id: str, model_id: str, entry: CachedModel) -> dict[str, Any]:
-    from app.services.stability_plots import model_units
+    from app.services.units import model_units
 
     return model_units(ctx, tenant_id, model_id, entry)
 
