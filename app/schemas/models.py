@@ -220,6 +220,10 @@ class AeroSpec(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     dataset_id: str
     rfa: RfaSettings = Field(default_factory=RfaSettings)
+    units_override: bool = Field(
+        False, description="Build even though the table's declared mass, length, time or dynamic-pressure units "
+                           "differ from the structure's (the service never converts units; the model summary "
+                           "keeps a warning).")
 
 
 class DeflectionMode(BaseModel):

@@ -280,6 +280,9 @@ class FlutterResult(_Out):
     crossings: list[Crossing]
     spurious: list[Crossing] = Field(..., description="Crossings rejected as artefacts of the fit or the tracking.")
     k_range: list[float] = Field(..., min_length=2, max_length=2, description="Tabulated [k_min, k_max].")
+    units: dict[str, Any] = Field(
+        ..., description="Units recorded on upload (structure or modal basis, then aero table) and those derived "
+                         "from them (dynamic_pressure, velocity, density); a quantity nobody declared is absent.")
     warnings: list[str] | None = Field(
         None, description="Why this answer may be less accurate than asked (flagged estimates, an uncertified fit).")
 

@@ -210,6 +210,26 @@ def check_aero(ctx: Context, tenant_id: str, defn: ModelCreate, n_dof: int, *, m
         raise invalid_numerics(exc, "aero.rfa") from None
 
 
+def unit_warnings(ctx: Context, tenant_id: str, defn: ModelCreate) -> list[str]:
+    """Refuse a structure (or modal basis) and aero table declared in different units (unless
+    ``aero.units_override``); the warnings about what could not be checked otherwise."""
+    from app.db.models import AeroDataset, ModalBasis
+    from app.services.units import check_model_units
+
+    if defn.aero is None:
+        return []
+    with ctx.db.session() as s:
+        if defn.modal_basis_id is not None:
+            src, source = s.get(ModalBasis, defn.modal_basis_id), "modal basis"
+        else:
+            src, source = s.get(Structure, defn.structure_id), "structure"
+        table = s.get(AeroDataset, defn.aero.dataset_id)
+        if src is None or table is None or {src.tenant_id, table.tenant_id} != {tenant_id}:
+            return []
+        mine, theirs = dict(src.units or {}), dict(table.units or {})
+    return check_model_units(mine, theirs, source=source, override=defn.aero.units_override)
+
+
 def _source(ctx: Context, tenant_id: str, defn: ModelCreate) -> tuple[int, np.ndarray | None, bool, int]:
     """(number of DOFs the definition refers to, their labels, built from a modal basis?, stored entries
     of K and M)"""
@@ -245,6 +265,7 @@ def create_model(
     check_build_memory(ctx, n, defn.n_modes, nnz)
     resolve_definition(ctx, tenant_id, defn, n, labels, load_patterns=True, modal=modal)
     check_aero(ctx, tenant_id, defn, n, modal=modal)
+    unit_warnings(ctx, tenant_id, defn)
     if defn.control is not None:
         from app.services.aero import get_aero
         from app.services.control import resolve_control
@@ -413,6 +434,7 @@ def build_model(ctx: Context, model_id: str, progress: Progress) -> tuple[dict[s
     }
     if aero_summary is not None:
         summary["aero"] = aero_summary
+    summary["warnings"] = unit_warnings(ctx, defn_tenant(ctx, defn), defn)
     progress("storing", 95.0)
     return arrays, summary
 

@@ -207,6 +207,7 @@ def flutter(ctx: Context, tenant_id: str, model_id: str, body: FlutterQuery) -> 
         "crossings": crossings,
         "spurious": [crossing_out(c) for c in res.spurious],
         "k_range": list(entry.aero.k_range),
+        "units": _model_units(ctx, tenant_id, model_id, entry),
         "warnings": rfa_warnings(entry),
     }
     if body.estimates:
@@ -484,7 +485,11 @@ def _sweep_flutter(entry: CachedModel, fq: FlutterQuery, vals: np.ndarray, progr
 
 
 def sweep_csv(result: dict[str, Any]) -> bytes:
-    """One row per grid point: parameter values, frequencies, flutter and divergence."""
+    """One row per grid point: parameter values, frequencies, flutter and divergence.
+
+    The dynamic pressures' header carries the unit recorded on upload (``flutter_q [Pa]``) when one is
+    known (``result["units"]``); parameter columns keep the bare variation names.
+    """
     names = result["all_parameters"]
     cols = list(names)
     freqs = result.get("frequency_hz")
@@ -492,7 +497,9 @@ def sweep_csv(result: dict[str, Any]) -> bytes:
         cols += [f"f{i + 1}_hz" for i in range(len(freqs[0]))]
     has_fl = "flutter_dynamic_pressure" in result
     if has_fl:
-        cols += ["flutter_q", "flutter_frequency_hz", "flutter_mode", "divergence_q"]
+        q_unit = (result.get("units") or {}).get("dynamic_pressure")
+        q_tag = f" [{q_unit}]" if q_unit else ""
+        cols += [f"flutter_q{q_tag}", "flutter_frequency_hz", "flutter_mode", f"divergence_q{q_tag}"]
     lines = [",".join(cols)]
     fmt = lambda x: "" if x is None else repr(float(x)) if not isinstance(x, int) else str(x)  # noqa: E731
     for i, row in enumerate(result["values"]):
