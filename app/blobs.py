@@ -4,11 +4,20 @@ The key is the SHA-256 of the canonical array content (names, dtypes, shapes
 and raw bytes), not of the zip container, so identical arrays always map to
 one file whatever the upload format was.  Files are written to a temporary
 name, fsynced and renamed, so a reader never sees half a blob.
+
+A write does the same work whether or not the file already exists (the
+temporary file is always written and fsynced, then renamed over the old one),
+so the time an upload takes does not tell whether another tenant stored the
+same content.  Dataset rows refer to blobs but are keyed by
+:func:`upload_digest`, which adds the per-upload metadata (name, units) to the
+content key: identical content under another name or units is a new row
+sharing the blob.
 """
 
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import tempfile
 import zipfile
@@ -32,6 +41,16 @@ def content_hash(arrays: dict[str, np.ndarray]) -> str:
     return h.hexdigest()
 
 
+def upload_digest(content_key: str, *, name: str | None, units: dict[str, str] | None) -> str:
+    """Dedup key of an uploaded dataset row: its content key plus its per-upload metadata.
+
+    Two uploads share a row only when content, name and units all match.
+    Migration 0007 back-fills existing rows with this same formula.
+    """
+    metadata = json.dumps({"name": name, "units": units or {}}, sort_keys=True)
+    return hashlib.sha256(f"{content_key}\0{metadata}".encode()).hexdigest()
+
+
 class BlobStore:
     """A directory of immutable ``<sha[:2]>/<sha>.npz`` files."""
 
@@ -49,11 +68,14 @@ class BlobStore:
         return self.path(sha256).exists()
 
     def put_arrays(self, arrays: dict[str, np.ndarray]) -> tuple[str, int]:
-        """Store named arrays; returns (sha256, size in bytes).  Idempotent."""
+        """Store named arrays; returns (sha256, size in bytes).  Idempotent.
+
+        The file is written and fsynced even when the blob exists, and then
+        renamed over it (same content, atomically), so the cost does not reveal
+        whether someone else uploaded it first.
+        """
         sha = content_hash(arrays)
         final = self.path(sha)
-        if final.exists():
-            return sha, final.stat().st_size
         final.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=self.root / "tmp", suffix=".npz")
         try:

@@ -549,13 +549,16 @@ def test_cli_example_export_is_the_bundled_example(server, fx, tmp_path):  # noq
     st = _cli(server, "--json", "structure", "upload", info["files"]["mass"], info["files"]["stiffness"],
               "--labels", info["files"]["labels"], "--units", json.dumps(info["units"]))
     assert st.returncode == 0, st.stderr
-    assert json.loads(st.stdout)["id"] == example.structure_id  # identical content: the example's structure
+    # Identical content under the walk-through's own units: a structure of its own sharing the example's content.
+    uploaded, seeded = json.loads(st.stdout), fx.get_structure(example.structure_id)
+    assert uploaded["id"] != example.structure_id and uploaded["deduplicated"] is False
+    assert uploaded["sha256"] == seeded["sha256"] and uploaded["units"] == info["units"]
     a = info["aero"]
     ae = _cli(server, "--json", "aero", "upload", info["files"]["aero"], "--mach", str(a["mach"]),
               "--semichord", str(a["semichord"]), "--convention", a["convention"], "--basis", a["basis"],
               "--units", json.dumps(a["units"]))
     assert ae.returncode == 0, ae.stderr
-    assert json.loads(ae.stdout)["id"] == example.definition["aero"]["dataset_id"]
+    assert json.loads(ae.stdout)["sha256"] == fx.get_aero(example.definition["aero"]["dataset_id"])["sha256"]
     # The README's definition on grid/component sites is the example's model (same fictitious mass and spring).
     readme = {"structure_id": example.structure_id, "n_modes": 14,
               "fictitious_masses": [{"sites": [{"grid": 124, "component": 5}], "value": 0.0316}],

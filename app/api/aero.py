@@ -38,7 +38,7 @@ def _json_list(raw: str | None, field: str, kind: type) -> list | None:
 
 
 @router.post("/aero", status_code=201, response_model=AeroUploaded, summary="Upload a GAF table Q(ik) (physical or modal basis)",
-             responses=content(AeroUploaded, description="Identical table was already stored: the existing dataset."),
+             responses=content(AeroUploaded, description="Identical table, settings, name and units were already stored: the existing dataset."),
              dependencies=MULTIPART_BODY)
 def upload_aero(
     response: Response,
@@ -101,7 +101,7 @@ def get_aero(aero_id: str, principal: Principal = Depends(get_principal), ctx: C
 
 @router.post("/modal-bases", status_code=201, response_model=ModalBasisUploaded, tags=["aero"],
              summary="Upload an external fictitious-mass modal basis",
-             responses=content(ModalBasisUploaded, description="Identical basis was already stored: the existing one."),
+             responses=content(ModalBasisUploaded, description="Identical basis, name and units were already stored: the existing one."),
              dependencies=MULTIPART_BODY)
 def upload_modal_basis(
     response: Response,

@@ -24,7 +24,7 @@ FORMATS = "npz, npy, mtx (Matrix Market), op4, dmig, mat, hdf5; detected from co
 
 
 @router.post("/structures", status_code=201, response_model=StructureUploaded, summary="Upload a finite-element structure (M, K)",
-             responses=content(StructureUploaded, description="Identical content was already stored: the existing structure."),
+             responses=content(StructureUploaded, description="Identical content, name and units were already stored: the existing structure."),
              dependencies=MULTIPART_BODY)
 def upload_structure(
     response: Response,
@@ -73,7 +73,7 @@ def get_structure(structure_id: str, principal: Principal = Depends(get_principa
 
 
 @router.post("/matrices", status_code=201, response_model=MatrixUploaded, summary="Upload one sparse matrix (e.g. a ΔK/ΔM variation pattern)",
-             responses=content(MatrixUploaded, description="Identical content was already stored: the existing matrix."),
+             responses=content(MatrixUploaded, description="Identical content and name were already stored: the existing matrix."),
              dependencies=MULTIPART_BODY)
 def upload_matrix(
     response: Response,

@@ -40,7 +40,7 @@ def spooled(ctx: Context, upload: UploadFile | None, field: str, *, required: bo
 
 
 def stored(response: Response, created: bool, body: dict[str, Any]) -> dict[str, Any]:
-    """The answer to an upload: 201 for new content, 200 when identical content was already stored."""
+    """The answer to an upload: 201 for a new row, 200 when identical content and metadata were already stored."""
     if not created:
         response.status_code = 200
     return body

@@ -84,10 +84,12 @@ class Matrix(Base):
     """A single uploaded sparse matrix (e.g. a ΔK or ΔM variation pattern)."""
 
     __tablename__ = "matrices"
-    __table_args__ = (UniqueConstraint("tenant_id", "sha256"),)
+    __table_args__ = (UniqueConstraint("tenant_id", "digest"),)
     id: Mapped[str] = mapped_column(String(64), primary_key=True)
     tenant_id: Mapped[str] = mapped_column(ForeignKey("tenants.id", ondelete="CASCADE"), index=True)
     name: Mapped[str | None] = mapped_column(String(200))
+    digest: Mapped[str] = mapped_column(String(64))
+    """Dedup key: content and per-upload metadata (:func:`app.blobs.upload_digest`)."""
     sha256: Mapped[str] = mapped_column(ForeignKey("blobs.sha256"))
     n_rows: Mapped[int] = mapped_column(BigInteger)
     n_cols: Mapped[int] = mapped_column(BigInteger)
@@ -101,11 +103,14 @@ class Structure(Base):
     """A finite-element structure: sparse symmetric mass and stiffness."""
 
     __tablename__ = "structures"
-    __table_args__ = (UniqueConstraint("tenant_id", "sha256"),)
+    __table_args__ = (UniqueConstraint("tenant_id", "digest"),)
     id: Mapped[str] = mapped_column(String(64), primary_key=True)
     tenant_id: Mapped[str] = mapped_column(ForeignKey("tenants.id", ondelete="CASCADE"), index=True)
     name: Mapped[str | None] = mapped_column(String(200))
+    digest: Mapped[str] = mapped_column(String(64))
+    """Dedup key: content and per-upload metadata (:func:`app.blobs.upload_digest`)."""
     sha256: Mapped[str] = mapped_column(String(64))
+    """Content identity: digest of the mass, stiffness and labels blobs."""
     n_dof: Mapped[int] = mapped_column(BigInteger)
     nnz_mass: Mapped[int] = mapped_column(BigInteger)
     nnz_stiffness: Mapped[int] = mapped_column(BigInteger)
@@ -206,10 +211,12 @@ class ModalBasis(Base):
     """An externally computed fictitious-mass modal basis (ω_f, GM_f, φ_f rows, M_f)."""
 
     __tablename__ = "modal_bases"
-    __table_args__ = (UniqueConstraint("tenant_id", "sha256"),)
+    __table_args__ = (UniqueConstraint("tenant_id", "digest"),)
     id: Mapped[str] = mapped_column(String(64), primary_key=True)
     tenant_id: Mapped[str] = mapped_column(ForeignKey("tenants.id", ondelete="CASCADE"), index=True)
     name: Mapped[str | None] = mapped_column(String(200))
+    digest: Mapped[str] = mapped_column(String(64))
+    """Dedup key: content and per-upload metadata (:func:`app.blobs.upload_digest`)."""
     sha256: Mapped[str] = mapped_column(ForeignKey("blobs.sha256"))
     n_modes: Mapped[int] = mapped_column(Integer)
     n_dof: Mapped[int] = mapped_column(Integer)

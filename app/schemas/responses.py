@@ -69,12 +69,12 @@ class StoredUpload(_Out):
 
     id: str
     name: str | None
-    sha256: str = Field(..., description="Content hash; identical content is stored once per tenant.")
+    sha256: str = Field(..., description="Content hash; rows with the same content share it (and the stored blob).")
     created_at: datetime
 
 
 class _Uploaded(_Out):
-    deduplicated: bool = Field(..., description="True when identical content was already stored (status 200).")
+    deduplicated: bool = Field(..., description="True when identical content with the same name and units was already stored (status 200); other metadata makes a new row (201).")
 
 
 class MassStiffnessNnz(_Out):

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 from sqlalchemy import select
 
+from app.blobs import upload_digest
 from app.db.models import AeroDataset, Blob, new_id
 from app.errors import InvalidInput, NotFound
 from app.formats.errors import FormatError
@@ -182,8 +183,9 @@ def store_aero(
 
 def store_dataset_row(ctx: Context, tenant_id: str, sha: str, size: int, declared: dict[str, Any], *, prefix: str,
                       **columns: Any) -> tuple[AeroDataset, bool]:
-    """One ``aero_datasets`` row per tenant for blob ``sha`` and the declared settings (True if new)."""
-    digest = hashlib.sha256((sha + json.dumps(declared, sort_keys=True)).encode()).hexdigest()
+    """One ``aero_datasets`` row per tenant for blob ``sha``, the declared settings, name and units (True if new)."""
+    content = hashlib.sha256((sha + json.dumps(declared, sort_keys=True)).encode()).hexdigest()
+    digest = upload_digest(content, name=columns.get("name"), units=columns.get("units"))
     with ctx.db.session() as s:
         existing = s.scalar(select(AeroDataset).where(AeroDataset.tenant_id == tenant_id, AeroDataset.digest == digest))
         if existing is not None:

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 from sqlalchemy import select
 
-from app.blobs import content_hash
+from app.blobs import content_hash, upload_digest
 from app.db.models import Blob, ModalBasis, new_id
 from app.errors import InvalidInput, NotFound
 from app.formats.errors import FormatError
@@ -132,10 +132,11 @@ def check_modal_arrays(d: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
 
 def store_modal_basis(ctx: Context, tenant_id: str, arrays: dict[str, np.ndarray], *, units: dict[str, str] | None = None,
                       name: str | None = None) -> tuple[ModalBasis, bool]:
+    """Store a modal basis; identical content, name and units are stored once per tenant."""
     arrays = check_modal_arrays(arrays)
-    sha = content_hash(arrays)
+    digest = upload_digest(content_hash(arrays), name=name, units=units)
     with ctx.db.session() as s:
-        existing = s.scalar(select(ModalBasis).where(ModalBasis.tenant_id == tenant_id, ModalBasis.sha256 == sha))
+        existing = s.scalar(select(ModalBasis).where(ModalBasis.tenant_id == tenant_id, ModalBasis.digest == digest))
         if existing is not None:
             return existing, False
     sha2, size = ctx.blobs.put_arrays(arrays)
@@ -143,7 +144,7 @@ def store_modal_basis(ctx: Context, tenant_id: str, arrays: dict[str, np.ndarray
         if s.get(Blob, sha2) is None:
             s.add(Blob(sha256=sha2, size_bytes=size, media_type="application/x-npz"))
             s.flush()
-        row = ModalBasis(id=new_id("mb"), tenant_id=tenant_id, name=name, sha256=sha2,
+        row = ModalBasis(id=new_id("mb"), tenant_id=tenant_id, name=name, digest=digest, sha256=sha2,
                          n_modes=int(arrays["omega_f"].size), n_dof=int(arrays["phi_f"].shape[0]),
                          has_labels="labels" in arrays, units=units or {}, meta={})
         s.add(row)

@@ -13,7 +13,7 @@ import scipy.sparse as sp
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from app.blobs import arrays_to_sparse, sparse_to_arrays
+from app.blobs import arrays_to_sparse, sparse_to_arrays, upload_digest
 from app.db.models import Blob, Matrix, Structure, new_id
 from app.errors import InvalidInput, NotFound
 from app.formats.errors import FormatError
@@ -166,10 +166,11 @@ def store_structure(
     name: str | None = None,
     meta: dict[str, Any] | None = None,
 ) -> StructureResult:
-    """Validate and store a structure; identical content is stored once per tenant.
+    """Validate and store a structure; identical content, name and units are stored once per tenant.
 
-    Grid ``coordinates`` (ids, xyz) are kept in the labels' blob, so they are
-    part of the structure's identity.
+    The same content under another name or units is a new row sharing the
+    blobs.  Grid ``coordinates`` (ids, xyz) are kept in the labels' blob, so
+    they are part of the structure's identity.
     """
     K = check_matrix(K, "stiffness")
     M = check_matrix(M, "mass")
@@ -198,9 +199,10 @@ def store_structure(
         l_sha, l_size = ctx.blobs.put_arrays(label_arrays)
     elif coordinates is not None:
         raise InvalidInput("coordinates refer to the grids of the DOF labels: upload 'labels' too", field="coordinates")
-    digest = hashlib.sha256(f"{m_sha}:{k_sha}:{l_sha or ''}".encode()).hexdigest()
+    content = hashlib.sha256(f"{m_sha}:{k_sha}:{l_sha or ''}".encode()).hexdigest()
+    digest = upload_digest(content, name=name, units=units)
     with ctx.db.session() as s:
-        existing = s.scalar(select(Structure).where(Structure.tenant_id == tenant_id, Structure.sha256 == digest))
+        existing = s.scalar(select(Structure).where(Structure.tenant_id == tenant_id, Structure.digest == digest))
         if existing is not None:
             return StructureResult(existing, False)
         _register_blob(s, k_sha, k_size)
@@ -211,7 +213,8 @@ def store_structure(
             id=new_id("st"),
             tenant_id=tenant_id,
             name=name,
-            sha256=digest,
+            digest=digest,
+            sha256=content,
             n_dof=n,
             nnz_mass=int(M.nnz),
             nnz_stiffness=int(K.nnz),
@@ -230,8 +233,9 @@ def store_matrix(
 ) -> tuple[Matrix, bool]:
     A = check_matrix(A, "matrix")
     sha, size = ctx.blobs.put_arrays(sparse_to_arrays(A))
+    digest = upload_digest(sha, name=name, units=None)
     with ctx.db.session() as s:
-        existing = s.scalar(select(Matrix).where(Matrix.tenant_id == tenant_id, Matrix.sha256 == sha))
+        existing = s.scalar(select(Matrix).where(Matrix.tenant_id == tenant_id, Matrix.digest == digest))
         if existing is not None:
             return existing, False
         _register_blob(s, sha, size)
@@ -239,6 +243,7 @@ def store_matrix(
             id=new_id("mx"),
             tenant_id=tenant_id,
             name=name,
+            digest=digest,
             sha256=sha,
             n_rows=A.shape[0],
             n_cols=A.shape[1],

@@ -31,7 +31,7 @@ def test_upload_structure_and_dedupe(client, ctx):  # noqa: ANN001
     assert body["nnz"] == {"mass": 12, "stiffness": 34}
     assert len(body["sha256"]) == 64
     assert body["units"] == {"mass": "kg", "length": "m"}
-    again = upload_structure(client, K, M, units=json.dumps({"mass": "kg"}))
+    again = upload_structure(client, K, M, units=json.dumps({"mass": "kg", "length": "m"}), name="chain")
     assert again.status_code == 200
     assert again.json()["id"] == body["id"] and again.json()["deduplicated"] is True
     assert _stored(ctx) == (1, 2, 2)
