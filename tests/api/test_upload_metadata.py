@@ -187,3 +187,52 @@ def test_failed_rewrite_of_an_existing_blob_leaves_it_intact(tmp_path, monkeypat
         store.put_arrays(arrays)
     assert store.path(sha).read_bytes() == before
     assert not list(store.tmp_dir().iterdir()), "the temporary file of the failed write is removed"
+
+
+def test_migration_backfills_the_dedup_key_of_existing_rows(db_url):  # noqa: ANN001
+    """Rows stored before 0007 get the digest new uploads compute, so re-sending their metadata still deduplicates."""
+    from datetime import datetime, timezone
+
+    import sqlalchemy as sa
+
+    from app.blobs import upload_digest
+    from app.db.migrate import downgrade, upgrade
+
+    downgrade(db_url, "0006")
+    now = datetime.now(timezone.utc)
+    blob, content = "ab" * 32, "cd" * 32
+    meta = sa.MetaData()
+    tenants = sa.Table("tenants", meta, sa.Column("id"), sa.Column("name"), sa.Column("created_at"))
+    blobs = sa.Table("blobs", meta, *(sa.Column(c) for c in ("sha256", "size_bytes", "media_type", "created_at")))
+    matrices = sa.Table("matrices", meta, sa.Column("meta", sa.JSON), sa.Column("digest"),
+                        *(sa.Column(c) for c in ("id", "tenant_id", "name", "sha256", "n_rows", "n_cols", "nnz",
+                                                 "dtype", "created_at")))
+    structures = sa.Table("structures", meta, sa.Column("units", sa.JSON), sa.Column("meta", sa.JSON),
+                          sa.Column("digest"),
+                          *(sa.Column(c) for c in ("id", "tenant_id", "name", "sha256", "n_dof", "nnz_mass",
+                                                   "nnz_stiffness", "mass_sha256", "stiffness_sha256", "created_at")))
+    eng = sa.create_engine(db_url)
+    try:
+        with eng.begin() as c:
+            c.execute(tenants.insert().values(id="tn_1", name="old", created_at=now))
+            c.execute(blobs.insert().values(sha256=blob, size_bytes=1, media_type="application/x-npz", created_at=now))
+            c.execute(matrices.insert().values(id="mx_1", tenant_id="tn_1", name="dK", sha256=blob, n_rows=2, n_cols=2,
+                                               nnz=2, dtype="float64", meta={}, created_at=now))
+            c.execute(structures.insert().values(id="st_1", tenant_id="tn_1", name=None, sha256=content, n_dof=2,
+                                                 nnz_mass=2, nnz_stiffness=2, mass_sha256=blob, stiffness_sha256=blob,
+                                                 units={"mass": "kg"}, meta={}, created_at=now))
+        upgrade(db_url, "head")
+        with eng.begin() as c:
+            assert c.execute(sa.select(matrices.c.digest)).scalar_one() == upload_digest(blob, name="dK", units=None)
+            assert c.execute(sa.select(structures.c.digest, structures.c.sha256)).one() == (
+                upload_digest(content, name=None, units={"mass": "kg"}), content)
+            # The old one-row-per-content constraint is gone: the same blob under another name is allowed.
+            c.execute(matrices.insert().values(id="mx_2", tenant_id="tn_1", name="dK 2", sha256=blob, n_rows=2,
+                                               n_cols=2, nnz=2, dtype="float64", meta={}, created_at=now,
+                                               digest=upload_digest(blob, name="dK 2", units=None)))
+            with pytest.raises(sa.exc.IntegrityError), c.begin_nested():
+                c.execute(matrices.insert().values(id="mx_3", tenant_id="tn_1", name="dK", sha256=blob, n_rows=2,
+                                                   n_cols=2, nnz=2, dtype="float64", meta={}, created_at=now,
+                                                   digest=upload_digest(blob, name="dK", units=None)))
+    finally:
+        eng.dispose()
