@@ -564,18 +564,22 @@ def _check_finite_system(arrays: dict[str, np.ndarray], q: float, V: float, b: f
             "in the table's units", field="velocity")
 
 
-def frequency_response(ctx: Context, tenant_id: str, model_id: str, body: FrequencyResponseQuery) -> dict[str, Any] | bytes:
-    """Open-loop responses from actuator commands (and gusts) to sensors; loop margins for single loops."""
-    from app.numerics import control as ctl
-
+def _control_case(ctx: Context, tenant_id: str, model_id: str,
+                  body: FrequencyResponseQuery | TimeResponseQuery) -> tuple[CachedModel, np.ndarray, Any, list, Any]:
+    """(model, variation row, Eq. 14 system, actuators, control-surface mass coupling) of a response query."""
     entry = load_reduced(ctx, tenant_id, model_id)
     _need_aero(entry)
     _need_control(entry)
     vals = values_matrix(entry, variation=body.variation)
-    system = _system(entry, vals, body.damping)
+    return entry, vals, _system(entry, vals, body.damping), entry.control.actuators, entry.control_mass(vals[0])
+
+
+def frequency_response(ctx: Context, tenant_id: str, model_id: str, body: FrequencyResponseQuery) -> dict[str, Any] | bytes:
+    """Open-loop responses from actuator commands (and gusts) to sensors; loop margins for single loops."""
+    from app.numerics import control as ctl
+
+    entry, vals, system, acts, M_c = _control_case(ctx, tenant_id, model_id, body)
     omega = np.geomspace(body.omega_range[0], body.omega_range[1], body.n_points)
-    M_c = entry.control_mass(vals[0])
-    acts = entry.control.actuators
     try:
         A, B, C, D = ctl.open_loop_system(system, body.dynamic_pressure, body.velocity, acts, entry.C_s, M_cb=M_c)
         H = ctl.frequency_response(A, B, C, D, omega)
@@ -611,14 +615,8 @@ def time_response(ctx: Context, tenant_id: str, model_id: str, body: TimeRespons
     from app.numerics import control as ctl
     from app.numerics.control.blocks import _stack_actuators
 
-    entry = load_reduced(ctx, tenant_id, model_id)
-    _need_aero(entry)
-    _need_control(entry)
-    vals = values_matrix(entry, variation=body.variation)
-    system = _system(entry, vals, body.damping)
-    acts = entry.control.actuators
+    entry, vals, system, acts, M_c = _control_case(ctx, tenant_id, model_id, body)
     n_c = len(acts)
-    M_c = entry.control_mass(vals[0])
     try:
         if body.loop == "open":
             A, B, C, D = ctl.open_loop_system(system, body.dynamic_pressure, body.velocity, acts, entry.C_s, M_cb=M_c)
