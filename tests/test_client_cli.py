@@ -134,8 +134,9 @@ def test_upload_define_wait_and_frequencies_match_direct_solution(fx, chain_file
     st, m, seen = chain_model
     assert st.created and st.raw["n_dof"] == N_CHAIN + 1 and st.raw["has_labels"]
     again = fx.upload_structure(chain_files / "M.npz", chain_files / "K.npz",
-                                labels=(chain_files / "labels.json").read_bytes(), units={"mass": "kg", "length": "m"})
-    assert again.id == st.id and not again.created  # content-addressed
+                                labels=(chain_files / "labels.json").read_bytes(), units={"mass": "kg", "length": "m"},
+                                name="chain")
+    assert again.id == st.id and not again.created  # same content, name and units: the same upload
     assert m.ready and m.parameters == ["k_s"] and m.basic_frequencies_hz.size == 8
     assert seen and seen[-1] == ("done", 100.0)
     assert fx.create_model(_chain_definition(st.id)).id == m.id  # the same definition is the same model
@@ -486,10 +487,10 @@ def test_cli_json_frequencies_flutter_and_model(server, fx):  # noqa: ANN001
 def test_cli_upload_create_wait_sweep_and_files(server, chain_files, chain_model, tmp_path):  # noqa: ANN001
     _, _, model = server
     st = _cli(server, "--json", "structure", "upload", str(chain_files / "M.npz"), str(chain_files / "K.npz"),
-              "--labels", str(chain_files / "labels.json"), "--units", '{"mass": "kg", "length": "m"}')
+              "--labels", str(chain_files / "labels.json"), "--units", '{"mass": "kg", "length": "m"}', "--name", "chain")
     assert st.returncode == 0, st.stderr
     st_id = json.loads(st.stdout)["id"]
-    assert st_id == chain_model[0].id  # identical content, same structure
+    assert st_id == chain_model[0].id  # identical content, name and units: the same structure
     (tmp_path / "def.json").write_text(json.dumps(_chain_definition(st_id, n_modes=6)))
     out = _cli(server, "--json", "model", "create", str(tmp_path / "def.json"), "--wait")
     assert out.returncode == 0, out.stderr
