@@ -24,7 +24,8 @@ def test_seeding_is_idempotent_and_restores_a_deleted_object(ctx) -> None:  # no
     ids_a = seed_example(ctx, a, "a")
     assert ids_a == example_ids("a") and len(set(ids_a.values())) == len(ids_a)
     once = _counts(ctx)
-    assert once == {"structures": 1, "aero_datasets": 2, "matrices": 1, "modal_bases": 1, "models": 2, "jobs": 4}
+    # The bundled structure twice (once with grid coordinates), two GAF tables and the DLM geometry.
+    assert once == {"structures": 2, "aero_datasets": 3, "matrices": 1, "modal_bases": 1, "models": 2, "jobs": 4}
     assert seed_example(ctx, a, "a") == ids_a and _counts(ctx) == once
     # Another tenant gets its own identifiers for the same content.
     ids_b = seed_example(ctx, b, "b")
