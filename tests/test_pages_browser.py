@@ -108,8 +108,8 @@ def test_model_page_in_headless_chromium(server, browser, tmp_path):  # noqa: AN
     assert drv.find_element(By.ID, "login-form").is_displayed()
     drv.find_element(By.ID, "api-key").send_keys("fx_wrong")
     drv.find_element(By.CSS_SELECTOR, "#login-form button[type=submit]").click()
-    wait.until(EC.presence_of_element_located((By.CSS_SELECTOR, "p.error")))
-    assert "invalid or revoked" in drv.find_element(By.CSS_SELECTOR, "p.error").text
+    # The sign-in page itself may show an error line; wait for the new page's (a stale element otherwise).
+    assert wait.until(EC.text_to_be_present_in_element((By.CSS_SELECTOR, "p.error"), "invalid or revoked"))
     drv.find_element(By.ID, "api-key").send_keys(key)
     drv.find_element(By.CSS_SELECTOR, "#login-form button[type=submit]").click()
     wait.until(lambda d: d.current_url.split("?")[0].endswith(f"/models/{model}"))
