@@ -15,15 +15,20 @@ from .tracking import _locus
 
 __all__ = ["find_crossings", "flutter_search", "root_locus"]
 
-#: Default initial grid of the single-case search (steps are refined where needed).
-_N_POINTS = 25
+#: Default initial grid of the single-case search.  Steps are split where the matching is unclear,
+#: in particular where two roots come close (a veering or coalescence hides between grid points
+#: only as such a step), so the grid sets the cost, not the resolution of the crossings.
+_N_POINTS = 13
+#: Default refinement cap of a single-case search (grid points after splitting).
+_MAX_POINTS = 500
 
 
 def _single_case(system, q_range, V_range, condition, V, rho, n_points, max_points, q_rtol):
-    """Validated arguments of a single-case search: ``sweep, q_lo, q_hi`` and the grid cap (default ``20 n_points``)."""
+    """Validated arguments of a single-case search: ``sweep, q_lo, q_hi`` and the grid cap
+    (default ``max(20 n_points, _MAX_POINTS)``)."""
     sweep = _sweep_from_args(system, condition, V, rho)
     q_lo, q_hi = _q_bounds(sweep, q_range, V_range)
-    max_points = 20 * n_points if max_points is None else max_points
+    max_points = max(20 * int(n_points), _MAX_POINTS) if max_points is None else max_points
     _check_counts(n_points, max_points, q_rtol)
     return sweep, q_lo, q_hi, int(max_points)
 
@@ -49,10 +54,10 @@ def root_locus(system: AeroelasticSystem, q_range=None, *, V_range=None, conditi
         Density for matched conditions.
     n_points : int, optional
         Initial grid size (uniform in ``q``, or in ``V`` when matched, default
-        25); steps are refined where the assignment is ambiguous, so the grid
+        13); steps are refined where the assignment is ambiguous, so the grid
         only has to resolve the branches' shape, not the crossings.
     max_points : int, optional
-        Cap on grid size after refinement (default ``20 * n_points``).
+        Cap on grid size after refinement (default ``max(20 n_points, 500)``).
 
     Returns
     -------
