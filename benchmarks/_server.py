@@ -78,6 +78,37 @@ def server(env: dict[str, str]):
         proc.wait(10)
 
 
+def eigvals_ms(A, reps: int = 300) -> float:  # noqa: ANN001
+    """Median time (ms) of one ``numpy.linalg.eigvals`` of ``A``: the unit of the eigvals-equivalent ratios.
+
+    A stability query's limit is this dense solve of its own Eq. 14 state
+    matrix; measuring it in the same run makes ratios comparable across
+    machines and loads.
+    """
+    import numpy as np
+
+    ts = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        np.linalg.eigvals(A)
+        ts.append(time.perf_counter() - t0)
+    return float(np.median(ts)) * 1e3
+
+
+def model_state_matrix(ctx, tenant_id: str, model_id: str, flight: dict):  # noqa: ANN001, ANN201
+    """Eq. 14 of a model's nominal case at the middle of ``flight``'s speed range (matched flight)."""
+    import numpy as np
+
+    from app.numerics.statespace import FlightConditions
+    from app.services import stability as st
+    from app.services.queries import load_reduced, values_matrix
+
+    entry = load_reduced(ctx, tenant_id, model_id)
+    V = 0.5 * sum(flight["V_range"])
+    system = st._system(entry, values_matrix(entry, variation={}), "GB_ba")
+    return np.asarray(system.state_matrices(FlightConditions.matched_from_V([V], flight["density"]))[0])
+
+
 def table(title: str, header: list[str], rows: list[list]) -> str:
     cells = [header] + [[str(c) for c in r] for r in rows]
     widths = [max(len(r[i]) for r in cells) for i in range(len(header))]

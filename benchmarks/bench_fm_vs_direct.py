@@ -35,7 +35,7 @@ import time
 import httpx
 import numpy as np
 
-from _server import deployment, server, table  # noqa: I001
+from _server import deployment, eigvals_ms, server, table  # noqa: I001
 
 #: The swept spring range, as fractions of the nominal ``k_theta``.
 FACTORS = (0.1, 2.0)
@@ -103,16 +103,6 @@ def direct_route(box, defn, k, Q, value: float) -> dict:  # noqa: ANN001
     d = np.diff(t)
     return {"modes_s": d[0], "projection_s": d[1], "rfa_s": d[2], "flutter_s": d[3], "total_s": t[-1] - t[0],
             "q": q, "omega": w, "backend": modes.backend}
-
-
-def eigvals_ms(A: np.ndarray, reps: int = 300) -> float:
-    """Median time of one eigvals of ``A`` (ms)."""
-    ts = []
-    for _ in range(reps):
-        t0 = time.perf_counter()
-        np.linalg.eigvals(A)
-        ts.append(time.perf_counter() - t0)
-    return float(np.median(ts)) * 1e3
 
 
 def main() -> None:

@@ -18,7 +18,7 @@ import time
 import httpx
 import numpy as np
 
-from _server import deployment, server, table  # noqa: I001
+from _server import deployment, eigvals_ms, model_state_matrix, server, table  # noqa: I001
 
 FLIGHT = {"condition": "matched", "density": 1.225, "V_range": [1.0, 110.0]}
 
@@ -52,6 +52,7 @@ def main() -> None:
         assert run_once(ctx) == "succeeded"
         t_build = time.perf_counter() - t0
         mid = model.id
+        A = model_state_matrix(ctx, tid, mid, FLIGHT)
         rows = []
         with server(env) as base, httpx.Client(base_url=base, headers={"X-API-Key": key}, timeout=600) as c:
             rng = np.random.default_rng(1)
@@ -70,20 +71,26 @@ def main() -> None:
                 timed(url, {"variation": {"k_theta": float(ks[0])}, "flight": FLIGHT, "method": method})
                 lat = [timed(url, {"variation": {"k_theta": float(k)}, "flight": FLIGHT, "method": method})[0] for k in ks[:n]]
                 q = np.quantile(lat, [0.5, 0.99]) * 1e3
-                rows.append([f"flutter ({method})", n, f"{q[0]:.1f}", f"{q[1]:.1f}"])
+                rows.append([f"flutter ({method})", n, f"{q[0]:.1f}", f"{q[1]:.1f}", q[0]])
             rl = [timed(f"/v1/models/{mid}/root-locus", {"flight": {**FLIGHT, "n_points": 200}})[0] for _ in range(10)]
-            rows.append(["root locus (200 q points)", 10, f"{np.median(rl) * 1e3:.1f}", f"{np.max(rl) * 1e3:.1f}"])
+            rows.append(["root locus (200 q points)", 10, f"{np.median(rl) * 1e3:.1f}", f"{np.max(rl) * 1e3:.1f}",
+                         np.median(rl) * 1e3])
             grid = (wing.k_theta * np.geomspace(0.03, 21.0, args.sweep)).tolist()
             dt, _ = timed(f"/v1/models/{mid}/sweep-jobs", {"parameters": {"k_theta": grid}, "flutter": {"flight": FLIGHT}})
             t = time.perf_counter()
             assert run_once(ctx) == "succeeded"
             t_sweep = time.perf_counter() - t
-            rows.append([f"sweep of {args.sweep} variations (job)", 1, f"{t_sweep * 1e3:.0f}", ""])
+            rows.append([f"sweep of {args.sweep} variations (job)", 1, f"{t_sweep * 1e3:.0f}", "",
+                         t_sweep * 1e3 / args.sweep])
             p50_fm = float(rows[0][2]) / 1e3
+        t_eig = eigvals_ms(A)
+        for r in rows:
+            r[-1] = f"{r[-1] / t_eig:.0f}"
 
         t_direct = direct_route(wing, float(ks[0]))
-    print(table("Stability queries over HTTP (warm; example wing, 14 modes + 8 lag states)",
-                ["query", "n", "p50 ms", "p99 / max ms"], rows))
+    print(table(f"Stability queries over HTTP (warm; example wing, 14 modes + 8 lag states; one eigvals of its "
+                f"{A.shape[0]} x {A.shape[0]} Eq. 14 matrix = {t_eig:.3f} ms)",
+                ["query", "n", "p50 ms", "p99 / max ms", "eigvals-equivalents (p50; sweep: per variation)"], rows))
     print()
     print(table("FM query vs the direct full-order route for one variation",
                 ["model build s", "direct route s", "FM flutter p50 ms", "speed-up"],

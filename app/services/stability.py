@@ -123,6 +123,8 @@ def _system(entry: CachedModel, vals: np.ndarray, damping: str, keep: dict | Non
 
     aero = entry.aero
     GM, GB, GK = _matrices(entry, vals, damping, keep)
+    if keep is not None:
+        keep["GM_GK"] = GM[0], GK[0]  # reused to name a divergence's branch
     return AeroelasticSystem.from_rfa(GM[0], GB[0], GK[0], aero.rfa, aero.b, k_range=aero.k_range)
 
 
@@ -190,7 +192,7 @@ def flutter(ctx: Context, tenant_id: str, model_id: str, body: FlutterQuery) -> 
     if body.loop == "open":
         from app.services.stability_plots import name_divergence
 
-        name_divergence(entry, vals, body.damping, crossings)
+        name_divergence(entry, vals, body.damping, crossings, keep.get("GM_GK"))
     if body.estimates:
         from app.services.flutter_trust import annotate
 

@@ -23,7 +23,8 @@ from app.services.queries import CachedModel, load_reduced, values_matrix
 from app.services.stability import _matrices, _need_aero, _solve_flutter, crossing_out
 from app.services.units import model_units  # noqa: F401  (plots label their axes with them)
 
-def divergence_branch(entry: CachedModel, vals: np.ndarray, damping: str, q_D: float) -> dict[str, Any]:
+def divergence_branch(entry: CachedModel, vals: np.ndarray, damping: str, q_D: float,
+                      matrices: tuple[np.ndarray, np.ndarray] | None = None) -> dict[str, Any]:
     """The structural branch of a divergence at ``q_D``: the mode whose static stiffness vanishes.
 
     At divergence the static aeroelastic stiffness ``GK_ba + q_D Q(0)``
@@ -31,11 +32,14 @@ def divergence_branch(entry: CachedModel, vals: np.ndarray, damping: str, q_D: f
     vector is compared (``GM``-weighted) with the undamped modes of the
     actual case (Eq. 23, ascending frequency, the numbering of the
     root-locus branches) and the best-matching mode is named, 1-based.
+    ``matrices`` are the case's ``(GM, GK)`` when the caller has them already.
     """
     import scipy.linalg as sla
 
-    GM, _GB, GK = _matrices(entry, vals, damping)
-    GM, GK = np.asarray(GM[0]), np.asarray(GK[0])
+    if matrices is None:
+        GM, _GB, GK = _matrices(entry, vals, damping)
+        matrices = GM[0], GK[0]
+    GM, GK = (np.asarray(m) for m in matrices)
     n = GK.shape[0]
     K_bar = GK + q_D * np.asarray(entry.aero.rfa.A0)[:n, :n]
     xi = np.linalg.svd(K_bar)[2][-1]
@@ -45,11 +49,12 @@ def divergence_branch(entry: CachedModel, vals: np.ndarray, damping: str, q_D: f
     return {"kind": "structural", "mode": j + 1, "frequency_hz_at_q0": float(np.sqrt(max(lam[j], 0.0))) / (2 * np.pi)}
 
 
-def name_divergence(entry: CachedModel, vals: np.ndarray, damping: str, crossings: list[dict[str, Any]]) -> None:
+def name_divergence(entry: CachedModel, vals: np.ndarray, damping: str, crossings: list[dict[str, Any]],
+                    matrices: tuple[np.ndarray, np.ndarray] | None = None) -> None:
     """Divergence found on a lag-tracked real root is reported on its structural branch."""
     for c in crossings:
         if c["type"] == "divergence" and c["branch"]["kind"] != "structural":
-            c["branch"] = divergence_branch(entry, vals, damping, c["dynamic_pressure"])
+            c["branch"] = divergence_branch(entry, vals, damping, c["dynamic_pressure"], matrices)
 
 
 def _fictitious_dominated(entry: CachedModel, vals: np.ndarray, damping: str) -> set[int]:

@@ -426,3 +426,44 @@ def test_roger_repeated_lag_roots_are_tracked_without_ambiguity(typical_section_
                        fit.R, 1.0, V_range=(0.0, 3.0), condition="matched", rho=1.0, k_range=(k[0], k[-1]))
     assert np.all(sw.unresolved_steps == 0)
     assert sw.q_F[1] == pytest.approx(res.flutter.q, rel=2e-6)
+
+
+def _veering_hump(beta=0.01, g=0.01):
+    """Two modes (omega 2 and 1, GB = g I, V = b = 1) whose frequencies cross at q = 3 with a weak coupling.
+
+    ``K_bar = [[4 - q, beta q], [-beta q, 1]]`` has complex eigenvalues
+    ``mu = (5 - q)/2 +/- i sqrt(beta^2 q^2 - (3 - q)^2/4)`` only in a window
+    about q = 3 of width ~ 4 beta, and a branch crosses ``Re s = 0`` where
+    ``Im(mu)^2 = g^2 Re(mu)``: the quadratic
+    ``(beta^2 - 1/4) q^2 + (3/2 + g^2/2) q - 9/4 - 5 g^2/2 = 0``.  Outside
+    the window both branches keep ``Re s = -g/2`` exactly, so the grid's
+    real parts show nothing of the hump: only the two roots' close approach does.
+    """
+    A0 = np.array([[-1.0, beta], [-beta, 0.0]])
+    system = _quasi_static(np.eye(2), g * np.eye(2), np.diag([4.0, 1.0]), A0)
+    q_win = np.sort(np.roots([beta**2 - 0.25, 1.5 + 0.5 * g**2, -2.25 - 2.5 * g**2]).real)
+    return system, q_win
+
+
+def test_hump_flutter_narrower_than_the_grid_step_is_found():
+    """A flutter window 1/7 of the default grid step: the close approach of two roots splits the step."""
+    system, (q1, q2) = _veering_hump()
+    q_hi = 10.0
+    from app.numerics.stability.search import _N_POINTS
+
+    assert (q2 - q1) < (q_hi / (_N_POINTS - 1)) / 7
+    res = flutter_search(system, (0.0, q_hi), V=1.0)
+    fl = [c for c in res.crossings if c.kind == "flutter"]
+    assert [c.direction for c in fl] == ["destabilizing", "stabilizing"]
+    np.testing.assert_allclose([c.q for c in fl], [q1, q2], rtol=1e-5)
+    np.testing.assert_allclose([c.omega for c in fl], np.sqrt((5.0 - np.array([q1, q2])) / 2), rtol=1e-5)
+
+
+def test_hump_flutter_is_missed_without_the_close_approach_split(monkeypatch):
+    """The same case with the close-approach criterion switched off loses the window (the test above can fail)."""
+    import app.numerics.stability.matching as matching
+
+    system, _ = _veering_hump()
+    monkeypatch.setattr(matching, "_STEP", float("inf"))
+    res = flutter_search(system, (0.0, 10.0), V=1.0)
+    assert not [c for c in res.crossings if c.kind == "flutter"]
