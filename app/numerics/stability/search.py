@@ -16,8 +16,11 @@ from .tracking import _locus
 __all__ = ["find_crossings", "flutter_search", "root_locus"]
 
 #: Default initial grid of the single-case search.  Steps are split where the matching is unclear,
-#: in particular where two roots come close (a veering or coalescence hides between grid points
-#: only as such a step), so the grid sets the cost, not the resolution of the crossings.
+#: in particular where a root moves by more than its distance to the nearest other root.  That is
+#: what a crossing hidden between grid points needs: a branch's curvature obeys the second-order
+#: perturbation bound ``|lambda''| <~ 2 |dA/dq|^2 / gap`` (gap to the nearest other root), so a
+#: hump narrower than a step comes with a close approach of two roots (a veering or coalescence),
+#: and the grid sets the cost, not the resolution of the crossings.
 _N_POINTS = 13
 #: Default refinement cap of a single-case search (grid points after splitting).
 _MAX_POINTS = 500
