@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from app.errors import Conflict, InvalidInput, PayloadTooLarge, invalid_numerics
+from app.numerics.stability.search import _N_POINTS_LOCUS
 from app.schemas.stability import (
     Flight,
     FlutterQuery,
@@ -61,10 +62,11 @@ def rfa_warnings(entry: CachedModel) -> list[str]:
     return [w] if w else []
 
 
-def _flight_kwargs(f: Flight) -> dict[str, Any]:
+def _flight_kwargs(f: Flight, n_points: int | None = None) -> dict[str, Any]:
+    """Search arguments of a flight; ``n_points`` is the initial grid when the flight sets none."""
     kw: dict[str, Any] = {"condition": f.condition}
-    if f.n_points is not None:
-        kw["n_points"] = f.n_points
+    if f.n_points is not None or n_points is not None:
+        kw["n_points"] = f.n_points if f.n_points is not None else n_points
     if f.condition == "nonmatched":
         kw.update(q_range=tuple(f.q_range), V=f.velocity)
     else:
@@ -160,12 +162,13 @@ def _sweep_laws(entry: CachedModel, spec: LawSpec | None, vals: np.ndarray) -> C
 
 
 def _solve_flutter(entry: CachedModel, body: FlutterQuery, vals: np.ndarray,
-                   keep: dict | None = None) -> FlutterResult:
+                   keep: dict | None = None, n_points: int | None = None) -> FlutterResult:
+    """Crossings (and the tracked locus) of one case; ``n_points`` as in :func:`_flight_kwargs`."""
     from app.numerics.control import closed_loop_flutter
     from app.numerics.stability import flutter_search, pk_flutter
 
     aero = entry.aero
-    kw = _flight_kwargs(body.flight)
+    kw = _flight_kwargs(body.flight, n_points)
     if body.loop == "closed" and body.method == "pk":
         raise InvalidInput("closed-loop flutter comes from the state-space model; use method 'state_space'", field="method")
     try:
@@ -237,7 +240,7 @@ def root_locus(ctx: Context, tenant_id: str, model_id: str, body: RootLocusQuery
         return draw_locus(ctx, tenant_id, model_id, entry, body, vals, (body.plot,))[body.plot]
     try:
         if body.loop == "closed":
-            locus = _solve_flutter(entry, body, vals).root_locus
+            locus = _solve_flutter(entry, body, vals, n_points=_N_POINTS_LOCUS).root_locus
         else:
             locus = rl(_system(entry, vals, body.damping), **_flight_kwargs(body.flight))
     except (ValueError, ArithmeticError) as exc:

@@ -22,6 +22,9 @@ __all__ = ["find_crossings", "flutter_search", "root_locus"]
 #: hump narrower than a step comes with a close approach of two roots (a veering or coalescence),
 #: and the grid sets the cost, not the resolution of the crossings.
 _N_POINTS = 13
+#: Default initial grid of a root locus that is returned or drawn: its branches are the answer,
+#: so they keep the finer grid (crossings are located to ``q_rtol`` either way).
+_N_POINTS_LOCUS = 25
 #: Default refinement cap of a single-case search (grid points after splitting).
 _MAX_POINTS = 500
 
@@ -37,7 +40,7 @@ def _single_case(system, q_range, V_range, condition, V, rho, n_points, max_poin
 
 
 def root_locus(system: AeroelasticSystem, q_range=None, *, V_range=None, condition: str = "nonmatched",
-               V=None, rho=None, n_points: int = _N_POINTS, max_points: int | None = None) -> RootLocus:
+               V=None, rho=None, n_points: int = _N_POINTS_LOCUS, max_points: int | None = None) -> RootLocus:
     """Tracked root locus of Eq. 14 over a dynamic-pressure sweep.
 
     Parameters
@@ -57,7 +60,7 @@ def root_locus(system: AeroelasticSystem, q_range=None, *, V_range=None, conditi
         Density for matched conditions.
     n_points : int, optional
         Initial grid size (uniform in ``q``, or in ``V`` when matched, default
-        13); steps are refined where the assignment is ambiguous, so the grid
+        25 here, 13 for the crossing searches); steps are refined where the assignment is ambiguous, so the grid
         only has to resolve the branches' shape, not the crossings.
     max_points : int, optional
         Cap on grid size after refinement (default ``max(20 n_points, 500)``).
