@@ -26,7 +26,7 @@ _N_POINTS_SWEEP = 12
 def flutter_sweep(GM, GB, GK, A0, A1, A2, D, E, R, b, q_range=None, *, V_range=None,
                   condition: str = "nonmatched", V=None, rho=None, k_range=None,
                   n_points: int = _N_POINTS_SWEEP, q_rtol: float = 1e-6,
-                  workers: int | None = None) -> FlutterSweepResult:
+                  workers: int | None = None, continuation: bool = True) -> FlutterSweepResult:
     """Flutter and divergence boundaries of many structural variations at once.
 
     The batched counterpart of :func:`~.search.flutter_search` for the paper's use
@@ -88,6 +88,10 @@ def flutter_sweep(GM, GB, GK, A0, A1, A2, D, E, R, b, q_range=None, *, V_range=N
     bt = _sweep_inputs(GM, GB, GK, A0, A1, A2, D, E, R, b, condition, V, rho)
     q_lo, q_hi = _q_bounds(bt, q_range, V_range)
     _check_counts(n_points, None, q_rtol)
+    if continuation:
+        from .continuation import _sweep_continued
+
+        return _sweep_continued(bt, q_lo, q_hi, _k_range(k_range), int(n_points), float(q_rtol), workers)
     return _sweep_parallel(bt, q_lo, q_hi, _k_range(k_range), int(n_points), float(q_rtol), workers)
 
 
@@ -136,8 +140,13 @@ def _sweep_parallel(bt, q_lo, q_hi, k_range, n_points, q_rtol, workers):
     return FlutterSweepResult(**cat, q=res[0].q, q_rtol=q_rtol)
 
 
-def _sweep_core(bt, q_lo: float, q_hi: float, k_range, n_points: int, q_rtol: float) -> FlutterSweepResult:
-    """Body of :func:`flutter_sweep` on a validated batch (see there); ``bt`` provides the stacked matrices."""
+def _sweep_core(bt, q_lo: float, q_hi: float, k_range, n_points: int, q_rtol: float, detail: bool = False):
+    """Body of :func:`flutter_sweep` on a validated batch (see there); ``bt`` provides the stacked matrices.
+
+    With ``detail`` also returns the crossing structure of every variation
+    (:func:`_structure`), which the continuation along the sweep compares
+    between neighbouring variations.
+    """
     nv, n, N = bt.GM.shape[0], bt.n, bt.N
 
     # Grid and reference point exactly as the single-case search.
@@ -193,6 +202,7 @@ def _sweep_core(bt, q_lo: float, q_hi: float, k_range, n_points: int, q_rtol: fl
 
     qc = np.full(ne, np.nan)
     lam = np.zeros(ne, complex)
+    slope = np.full(ne, np.nan)
     located = np.zeros(ne, bool)
     is_div = div_a.copy()
     is_valid = valid_a.copy()
@@ -205,7 +215,7 @@ def _sweep_core(bt, q_lo: float, q_hi: float, k_range, n_points: int, q_rtol: fl
         if sgn.size:
             def mats_d(idx, q):
                 return bt.pairs_d(ev_v[sgn[idx]], q)
-            qc[sgn], lam[sgn], _, _ = _newton(mats_d, qa[sgn], qb[sgn], la[sgn], lb[sgn], q_rtol)
+            qc[sgn], lam[sgn], _, slope[sgn] = _newton(mats_d, qa[sgn], qb[sgn], la[sgn], lb[sgn], q_rtol)
         if axs.size:
             def mats(idx, q):
                 return bt.pairs(ev_v[axs[idx]], q)
@@ -256,6 +266,68 @@ def _sweep_core(bt, q_lo: float, q_hi: float, k_range, n_points: int, q_rtol: fl
     mode_F[has_f] = mode_col[f[has_f]]
     mode_D = np.full(nv, -1)
     mode_D[has_d] = mode_col[d[has_d]]
-    return FlutterSweepResult(q_F=q_F, V_F=V_F, omega_F=w_F, freq_hz_F=w_F / (2 * np.pi), k_F=k_F, mode=mode_F,
-                              q_D=q_D, V_D=V_D, mode_D=mode_D, n_crossings=n_cross,
-                              unresolved_steps=unresolved, q=grid, q_rtol=q_rtol)
+    res = FlutterSweepResult(q_F=q_F, V_F=V_F, omega_F=w_F, freq_hz_F=w_F / (2 * np.pi), k_F=k_F, mode=mode_F,
+                             q_D=q_D, V_D=V_D, mode_D=mode_D, n_crossings=n_cross,
+                             unresolved_steps=unresolved, q=grid, q_rtol=q_rtol)
+    if not detail:
+        return res
+    ev = dict(v=ev_v, i=ev_i, j=ev_j, up=up, axis=axis, div=is_div, valid=is_valid, located=located, qa=qa, qb=qb,
+              qc=qc, lam=lam, slope=slope, k=np.where(located, kc, np.nan))
+    if k_range is not None:
+        ev["k_a"], ev["k_b"] = k_of(la, qa), k_of(lb, qb)
+    return res, _structure(nv, roots, grid, q_lo, U, ev, f, d, k_range)
+
+
+def _structure(nv, roots, grid, q_lo, U, ev, f, d, k_range) -> dict:
+    """Per variation: the crossing structure and the damping margins of one tracked sweep.
+
+    ``sig``: the events as ``(branch, destabilizing, divergence, valid)``,
+    sorted; ``f, d``: the deciding flutter and divergence events (branch,
+    ``q``, root, ``d Re lambda / dq``, or branch -1) and the lowest ``q`` a
+    further candidate of the same kind can have (``next``); ``g``
+    (N_var, N): per branch, the largest ``Re lambda / |lambda|`` at the grid
+    points in range where the branch and its neighbouring points are stable (how close a branch without a crossing comes to the axis);
+    ``k_near``: a flutter event within 5 % of the ``k_range`` width of its limits.
+    """
+    nv_, nq, N = roots.shape
+    scale = np.abs(roots).max(axis=(1, 2))
+    g_all = roots.real / np.maximum(np.abs(roots), 1e-3 * np.maximum(scale, 1e-300)[:, None, None])
+    mask = U.copy()
+    mask[:, 1:] |= U[:, :-1]
+    mask[:, :-1] |= U[:, 1:]
+    mask[:, grid < q_lo] = True
+    g = np.where(mask, -np.inf, g_all).max(axis=1)
+    sig = [[] for _ in range(nv)]
+    for e in range(ev["v"].size):
+        sig[ev["v"][e]].append((int(ev["j"][e]), bool(ev["up"][e]), bool(ev["div"][e]), bool(ev["valid"][e])))
+    # Lowest q a further candidate of the deciding kind can have (its crossing, or its bracket's lower end).
+    q_low = np.where(ev["located"], ev["qc"], ev["qa"])
+    cand = ev["up"] & ev["valid"]
+    k_near = np.zeros(nv, bool)
+    if k_range is not None:
+        margin = 0.05 * (k_range[1] - k_range[0])
+        fl = ~ev["div"]
+        for lim in k_range:
+            if lim <= 0.0:
+                continue  # no flutter crossing has k < 0
+            near = np.zeros(ev["v"].size, bool)
+            for key in ("k", "k_a", "k_b"):
+                with np.errstate(invalid="ignore"):
+                    near |= np.abs(ev[key] - lim) <= margin
+            np.logical_or.at(k_near, ev["v"][near & fl], True)
+
+    def pick(sel, want_div):
+        has = sel >= 0
+        nxt = np.full(nv, np.inf)
+        if ev["j"].size == 0:
+            return dict(j=np.full(nv, -1), q=np.full(nv, np.nan), lam=np.zeros(nv, complex),
+                        slope=np.full(nv, np.nan), axis=np.zeros(nv, bool), next=nxt)
+        e = np.where(has, sel, 0)
+        other = cand & (ev["div"] == want_div)
+        other[sel[has]] = False
+        np.minimum.at(nxt, ev["v"][other], q_low[other])
+        return dict(j=np.where(has, ev["j"][e], -1), q=np.where(has, ev["qc"][e], np.nan),
+                    lam=np.where(has, ev["lam"][e], 0), slope=np.where(has, ev["slope"][e], np.nan),
+                    axis=has & ev["axis"][e], next=nxt)
+
+    return dict(sig=[tuple(sorted(x)) for x in sig], f=pick(f, False), d=pick(d, True), g=g, k_near=k_near, scale=scale)
