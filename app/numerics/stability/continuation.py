@@ -99,9 +99,12 @@ def _path(bt):
 
     The variations are points ``(GM, GB, GK)`` (each matrix scaled by its mean
     norm).  The given order is kept when it is a path between neighbours (a
-    1-D sweep); otherwise (multi-parameter grids, Monte-Carlo samples) the
-    variations are sorted along their first principal direction, and the
-    shorter of the two paths is used.  The arc length is the interpolation
+    1-D sweep, whose path is at most twice the distance between its ends, or
+    at most twice the path of the sorted order below); otherwise
+    (multi-parameter grids, Monte-Carlo samples) the variations are sorted
+    along their first principal direction.  A grid sorted so may still have
+    distant neighbours: their anchors then disagree more often and more
+    variations are tracked, which costs time, not accuracy.  The arc length is the interpolation
     variable of the continuation.
     """
     nv = bt.GM.shape[0]
@@ -119,7 +122,7 @@ def _path(bt):
     order = np.arange(nv)
     d = length(order)
     chord = np.linalg.norm(X[-1] - X[0])
-    if d.sum() > 1.5 * chord:
+    if d.sum() > 2.0 * chord:
         Xc = X - X.mean(axis=0)
         v = Xc[np.argmax(np.linalg.norm(Xc, axis=1))]
         for _ in range(30):
@@ -130,7 +133,7 @@ def _path(bt):
             v = w
         o2 = np.argsort(Xc @ v, kind="stable")
         d2 = length(o2)
-        if d2.sum() < d.sum():
+        if d2.sum() < 0.5 * d.sum():
             order, d = o2, d2
     return order, np.concatenate([[0.0], np.cumsum(d)])
 
@@ -199,7 +202,7 @@ class _Store:
 
     def disagree(self, a, b, guard) -> str:
         """Why the variations between anchors ``a < b`` cannot be continued from them ('' if they can)."""
-        if self.unresolved_steps[a] or self.unresolved_steps[b]:
+        if self.unresolved_steps[a] != self.unresolved_steps[b]:
             return "unresolved steps"
         if self.sig[a] != self.sig[b]:
             return "crossings differ"
@@ -233,35 +236,64 @@ class _Store:
 
 
 def _continue(sb, out, s, intervals, q_lo, q_hi, k_range, q_rtol, workers) -> np.ndarray:
-    """Locate the deciding crossings of the variations inside ``intervals``; returns the variations that failed."""
+    """Locate the deciding crossings of the variations inside ``intervals``; returns the variations that failed.
+
+    In levels: every ``_SPLIT``-th part of an interval first (predicted from
+    the anchors), then the parts between the located ones (predicted from
+    the nearest located or tracked neighbours), so most predictions are close
+    enough for one Newton step.
+    """
     if not intervals:
         return np.zeros(0, int)
-    var = np.concatenate([np.arange(a + 1, b) for a, b in intervals])
-    A = np.concatenate([np.full(b - a - 1, a) for a, b in intervals])
-    B = np.concatenate([np.full(b - a - 1, b) for a, b in intervals])
-    C = np.concatenate([np.full(b - a - 1, out.third(a, b)) for a, b in intervals])
+    var, A, B, C, lvl = ([] for _ in range(5))
+    for a, b in intervals:
+        i = np.arange(a + 1, b)
+        level = np.zeros(i.size, int)
+        k = 0
+        while (level == 0).any():
+            k += 1
+            stride = max(1, int(round((b - a) / _SPLIT**k)))
+            level[(level == 0) & ((i - a) % stride == 0)] = k
+        var.append(i), A.append(np.full(i.size, a)), B.append(np.full(i.size, b)), lvl.append(level)
+        C.append(np.full(i.size, out.third(a, b)))
+    var, A, B, C, lvl = (np.concatenate(x) for x in (var, A, B, C, lvl))
     ok = np.ones(var.size, bool)
+    tracked = np.array([x is not None for x in out.sig])
     found = {}
     for w, ev in out.ev.items():
-        e = np.flatnonzero(ev["j"][A] >= 0)
-        if e.size == 0:
-            found[w] = (e, None, None)
-            continue
-        res = _locate(sb, var[e], A[e], B[e], C[e], s, ev, out.scale, q_lo, q_hi, k_range, q_rtol, workers)
-        ok[e] &= res[2]
-        found[w] = (e, res[0], res[1])
+        qc, lam = np.full(var.size, np.nan), np.zeros(var.size, complex)
+        use = ev["j"][A] >= 0
+        have = tracked & (ev["j"] >= 0)
+        ev["j"][var[use]] = ev["j"][A[use]]
+        for k in range(1, int(lvl.max(initial=0)) + 1):
+            e = np.flatnonzero(use & (lvl == k))
+            if e.size == 0:
+                continue
+            nodes = np.flatnonzero(have)
+            pos = np.searchsorted(nodes, var[e])
+            lo_, hi_ = nodes[pos - 1], nodes[pos]
+            after, before = nodes[np.minimum(pos + 1, nodes.size - 1)], nodes[np.maximum(pos - 2, 0)]
+            third = np.where((after > hi_) & (after <= B[e]), after,
+                             np.where((before < lo_) & (before >= A[e]), before, C[e]))
+            # A root near s = 0 (a coalescence there) is predicted from the tracked anchors only.
+            flat = np.abs(ev["lam"][A[e]]) <= 1e-3 * out.scale[A[e]]
+            lo_, hi_, third = np.where(flat, A[e], lo_), np.where(flat, B[e], hi_), np.where(flat, C[e], third)
+            qc[e], lam[e], slope, good = _locate(sb, var[e], lo_, hi_, third, s, ev, out.scale, q_lo, q_hi, k_range,
+                                                 q_rtol, workers)
+            ok[e] &= good
+            v = var[e[good]]
+            ev["q"][v], ev["lam"][v], ev["slope"][v] = qc[e[good]], lam[e[good]], slope[good]
+            have[v] = True
+        found[w] = (np.flatnonzero(use), qc, lam)
     good = ok
-    n = sb.n
-    b = sb.b
+    n, b = sb.n, sb.b
     for f in ("q_F", "V_F", "omega_F", "freq_hz_F", "k_F", "q_D", "V_D"):
         getattr(out, f)[var[good]] = np.nan
     out.mode[var[good]] = -1
     out.mode_D[var[good]] = -1
     for w, (e, qc, lam) in found.items():
-        if qc is None:
-            continue
-        sel = good[e]
-        e, qc, lam = e[sel], qc[sel], lam[sel]
+        e = e[good[e]]
+        qc, lam = qc[e], lam[e]
         v = var[e]
         j = out.ev[w]["j"][A[e]]
         mode = np.where(j < 2 * n, j // 2 + 1, -1)
@@ -275,7 +307,7 @@ def _continue(sb, out, s, intervals, q_lo, q_hi, k_range, q_rtol, workers) -> np
         else:
             out.q_D[v], out.V_D[v], out.mode_D[v] = qc, Vc, mode
     out.n_crossings[var[good]] = out.n_crossings[A[good]]
-    out.unresolved_steps[var[good]] = 0
+    out.unresolved_steps[var[good]] = out.unresolved_steps[A[good]]
     return var[~good]
 
 
@@ -298,7 +330,7 @@ def _locate(sb, var, A, B, C, s, ev, scale, q_lo, q_hi, k_range, q_rtol, workers
 
     The crossing's ``q``, root and slope are interpolated along the sweep
     (quadratic through a third tracked variation ``C`` of the same crossing
-    structure, linear where ``C < 0``).  Returns ``q_c, lambda_c, ok``;
+    structure, linear where ``C < 0``).  Returns ``q_c, lambda_c, slope, ok``;
     ``ok`` is False where the iteration left its bracket, the root moved off
     the interpolated branch, or its kind, direction or validity differs from
     the anchors'.
@@ -350,7 +382,7 @@ def _locate(sb, var, A, B, C, s, ev, scale, q_lo, q_hi, k_range, q_rtol, workers
         with np.errstate(divide="ignore", invalid="ignore"):
             kc = np.where(Vc > 0, np.abs(lam.imag) * sb.b / Vc, np.inf)
         ok &= div | ((kc >= k_range[0] - 1e-12) & (kc <= k_range[1] + 1e-12))
-    return qc, lam, ok
+    return qc, lam, slope, ok
 
 
 def _first_steps(sb, var, l_p, q_p, tol_move, real, q_rtol, n_steps=3):
