@@ -102,7 +102,7 @@ def test_monte_carlo_probability_matches_quadrature_of_the_flutter_curve(client,
     from scipy import stats
 
     wing, _defn, mid = aero_model
-    median, s_ln = wing.k_theta, 0.5
+    median, s_ln = 0.5 * wing.k_theta, 0.5
     x = np.linspace(-4.5 * s_ln, 4.5 * s_ln, 161)
     ks = median * np.exp(x)
     sweep = client.post(f"/v1/models/{mid}/sweep-jobs",
@@ -113,7 +113,12 @@ def test_monte_carlo_probability_matches_quadrature_of_the_flutter_curve(client,
     qd = np.array([np.nan if v is None else v for v in res["divergence_dynamic_pressure"]])
     q_inst = np.fmin(qf, qd)
     assert np.isfinite(q_inst).all(), "every stiffness has an onset in range (else the reference needs care)"
-    q_lim = float(np.median(q_inst))
+    # The limit lies on the flutter curve, below the divergence plateau: q_D changes by parts in 1e9 over
+    # the whole spring range, so a limit on it would make the probability hinge on differences of q_D far
+    # below the crossing tolerance.
+    below = q_inst < 0.999 * np.max(q_inst)
+    assert 0.2 < np.mean(below) < 0.8
+    q_lim = float(np.quantile(q_inst[below], 0.8))
     g = q_inst - q_lim
     # Ends of the intervals where g < 0, by linear interpolation between grid points.
     cuts = [x[i] - g[i] * (x[i + 1] - x[i]) / (g[i + 1] - g[i]) for i in range(x.size - 1) if (g[i] < 0) != (g[i + 1] < 0)]
