@@ -17,6 +17,7 @@ import time
 
 import httpx
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from _server import deployment, server, table  # noqa: I001
 
@@ -27,6 +28,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--requests", type=int, default=200)
     ap.add_argument("--sweep", type=int, default=1000)
+    ap.add_argument("--sweep-repeat", type=int, default=3, help="Runs of the sweep job (the best is shown).")
     args = ap.parse_args()
 
     from app.examples.bundled import example_aero, example_definition, example_wing
@@ -74,20 +76,53 @@ def main() -> None:
             rl = [timed(f"/v1/models/{mid}/root-locus", {"flight": {**FLIGHT, "n_points": 200}})[0] for _ in range(10)]
             rows.append(["root locus (200 q points)", 10, f"{np.median(rl) * 1e3:.1f}", f"{np.max(rl) * 1e3:.1f}"])
             grid = (wing.k_theta * np.geomspace(0.03, 21.0, args.sweep)).tolist()
-            dt, _ = timed(f"/v1/models/{mid}/sweep-jobs", {"parameters": {"k_theta": grid}, "flutter": {"flight": FLIGHT}})
-            t = time.perf_counter()
-            assert run_once(ctx) == "succeeded"
-            t_sweep = time.perf_counter() - t
-            rows.append([f"sweep of {args.sweep} variations (job)", 1, f"{t_sweep * 1e3:.0f}", ""])
+            # The sweep job on one thread (one sweep thread, one BLAS thread), against one eigvals of
+            # the model's state size in the same run.
+            ctx.settings.sweep_threads = 1
+            with threadpool_limits(1):
+                t_sweep = []
+                for _ in range(args.sweep_repeat):
+                    dt, _ = timed(f"/v1/models/{mid}/sweep-jobs",
+                                  {"parameters": {"k_theta": grid}, "frequencies": False, "flutter": {"flight": FLIGHT}})
+                    t = time.perf_counter()
+                    assert run_once(ctx) == "succeeded"
+                    t_sweep.append(time.perf_counter() - t)
+                t_sweep = min(t_sweep)
+                t_eig = eigvals_time(n_states(ctx, tid, mid))
+            rows.append([f"sweep of {args.sweep} variations (job, 1 thread)", 1, f"{t_sweep * 1e3:.0f}", ""])
+            per_var = [[args.sweep, f"{t_sweep / args.sweep * 1e3:.3f}", f"{t_eig * 1e3:.3f}", f"{t_sweep / args.sweep / t_eig:.1f}"]]
             p50_fm = float(rows[0][2]) / 1e3
 
         t_direct = direct_route(wing, float(ks[0]))
     print(table("Stability queries over HTTP (warm; example wing, 14 modes + 8 lag states)",
                 ["query", "n", "p50 ms", "p99 / max ms"], rows))
     print()
+    print(table("Sweep job per variation, one thread, against one numpy.linalg.eigvals of the state size",
+                ["variations", "ms / variation", "eigvals ms", "eigvals-equivalents / variation"], per_var))
+    print()
     print(table("FM query vs the direct full-order route for one variation",
                 ["model build s", "direct route s", "FM flutter p50 ms", "speed-up"],
                 [[f"{t_build:.2f}", f"{t_direct:.2f}", f"{p50_fm * 1e3:.1f}", f"{t_direct / p50_fm:.0f}x"]]))
+
+
+def n_states(ctx, tid: str, mid: str) -> int:  # noqa: ANN001
+    """States of the model's Eq. 14 matrix (2 n + lag states)."""
+    from app.services.queries import load_reduced
+
+    entry = load_reduced(ctx, tid, mid)
+    return 2 * entry.aero.rfa.A0.shape[0] + entry.aero.rfa.R.size
+
+
+def eigvals_time(N: int, reps: int = 5) -> float:
+    """Seconds per :func:`numpy.linalg.eigvals` of one dense nonsymmetric N x N matrix (best of ``reps``)."""
+    A = np.random.default_rng(0).standard_normal((200, N, N))
+    best = np.inf
+    for _ in range(reps):
+        t = time.perf_counter()
+        for a in A:
+            np.linalg.eigvals(a)
+        best = min(best, (time.perf_counter() - t) / A.shape[0])
+    return best
 
 
 def direct_route(wing, k_theta: float) -> float:  # noqa: ANN001

@@ -6,8 +6,11 @@ slice of the points, stores its per-point arrays as a content-addressed
 blob, and counts itself on the parent in its completion transaction.  After
 the last part a merge job concatenates the slices in part order and
 completes the parent with the same result, bit for bit, that one worker
-gives: every point's answer depends on that point alone
-(:func:`app.services.stability.sweep_points`).
+gives: every point's answer depends on that point and its part alone
+(:func:`app.services.stability.sweep_points`).  Within a part, flutter
+sweeps continue the crossings along the points
+(:func:`app.numerics.stability.flutter_sweep`), so a point's answer may
+differ between part sizes, within the crossing tolerance ``q_rtol``.
 
 Parts are ordinary jobs: leases, retries after a crash, cancellation (the
 parent's cancel reaches its parts) and the fair queue apply to each of them,

@@ -2,11 +2,28 @@
 
 Neighbouring variations of a sweep have nearly the same root locus.  The full
 tracked locus (:func:`~.sweep._sweep_core`) is computed only for anchor
-variations; between two anchors whose crossing structure agrees, each deciding
-crossing is predicted by interpolation along the sweep and located by the
-safeguarded Newton iterations of :func:`~.crossing._newton` on that branch.
-Intervals whose anchors disagree, or where a guard fires, are bisected;
-variations whose Newton fails fall back to the tracked locus.
+variations (every ``_ANCHOR_STEP``-th along the sweep order and the last).
+Two neighbouring anchors agree when they have the same crossings (branch,
+direction, kind, validity), the same deciding flutter and divergence branches
+with sign-change crossings whose ``q`` changes by less than ``_Q_JUMP`` and
+stays apart from the next candidate of its kind, no flutter crossing near the
+``k_range`` limits, and (the guard) every branch without a crossing keeps a
+damping margin: its largest ``Re lambda / |lambda|`` at the grid points in
+range is below ``-_MARGIN`` at both anchors and changes by less than
+``_MARGIN_CHANGE`` of itself.  A branch close to the axis at an anchor may
+cross it for the variations in between (a hump mode, or a crossing entering
+the range), which the continuation of the deciding crossings would not see.
+
+Intervals whose anchors do not agree are cut into ``_SPLIT`` parts, whose new
+ends are tracked, level by level, down to neighbouring variations.  Between
+agreeing anchors each deciding crossing is predicted by interpolation along
+the sweep (arc length of the variations' matrices; quadratic through a third
+tracked or located variation) and located by Newton steps on its branch
+(:func:`_first_steps`, then the safeguarded bracketed iterations of
+:func:`~.crossing._newton` where those do not converge), in levels so that
+most predictions come from close neighbours.  A variation whose iteration
+leaves its bracket, or whose root leaves the interpolated branch or changes
+kind, direction or validity, is tracked.
 """
 
 from __future__ import annotations

@@ -43,6 +43,20 @@ def flutter_sweep(GM, GB, GK, A0, A1, A2, D, E, R, b, q_range=None, *, V_range=N
     other crossings are only counted.  Per variation the answer is the one
     :func:`~.search.flutter_search` gives for that structure.
 
+    With ``continuation`` (default, 24 variations or more) the tracked locus
+    is computed only for anchor variations along the sweep (every 32nd, and
+    more where needed); between two anchors with the same crossings, deciding
+    branches and kinds, smoothly changing deciding ``q`` and damping margins
+    of the other branches not small, each deciding crossing is predicted by
+    interpolation along the sweep and located by Newton iterations on its
+    branch (:mod:`.continuation`).  Intervals whose anchors disagree are cut
+    and their parts tracked; a variation whose Newton iteration fails is
+    tracked.  The variations are taken in the given order when it is a path
+    (a 1-D sweep), otherwise sorted along their first principal direction
+    (Monte-Carlo samples, grids).  Answers agree with the tracked sweep to
+    ``q_rtol``; ``n_crossings`` and ``unresolved_steps`` of a continued
+    variation are its anchors'.
+
     Parameters
     ----------
     GM, GB, GK : array_like, shape (N_var, n, n) or (n, n)
@@ -64,6 +78,9 @@ def flutter_sweep(GM, GB, GK, A0, A1, A2, D, E, R, b, q_range=None, *, V_range=N
     workers : int, optional
         Threads sharing the variations (default: the CPU count, at most 4;
         fewer for small batches).  The answer does not depend on it.
+    continuation : bool, optional
+        Continue the deciding crossings along the sweep between tracked
+        anchor variations (default); False tracks every variation.
 
     Returns
     -------
