@@ -17,6 +17,7 @@ import time
 
 import httpx
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from _server import deployment, eigvals_ms, model_state_matrix, server, table  # noqa: I001
 
@@ -27,6 +28,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--requests", type=int, default=200)
     ap.add_argument("--sweep", type=int, default=1000)
+    ap.add_argument("--sweep-repeat", type=int, default=3, help="Runs of the sweep job (the best is shown).")
     args = ap.parse_args()
 
     from app.examples.bundled import example_aero, example_definition, example_wing
@@ -76,12 +78,23 @@ def main() -> None:
             rows.append(["root locus (200 q points)", 10, f"{np.median(rl) * 1e3:.1f}", f"{np.max(rl) * 1e3:.1f}",
                          np.median(rl) * 1e3])
             grid = (wing.k_theta * np.geomspace(0.03, 21.0, args.sweep)).tolist()
-            dt, _ = timed(f"/v1/models/{mid}/sweep-jobs", {"parameters": {"k_theta": grid}, "flutter": {"flight": FLIGHT}})
-            t = time.perf_counter()
-            assert run_once(ctx) == "succeeded"
-            t_sweep = time.perf_counter() - t
-            rows.append([f"sweep of {args.sweep} variations (job)", 1, f"{t_sweep * 1e3:.0f}", "",
+            # The sweep job on one thread (one sweep thread, one BLAS thread), against one eigvals of
+            # the model's state size in the same run.
+            ctx.settings.sweep_threads = 1
+            with threadpool_limits(1):
+                t_sweep = []
+                for _ in range(args.sweep_repeat):
+                    dt, _ = timed(f"/v1/models/{mid}/sweep-jobs",
+                                  {"parameters": {"k_theta": grid}, "frequencies": False, "flutter": {"flight": FLIGHT}})
+                    t = time.perf_counter()
+                    assert run_once(ctx) == "succeeded"
+                    t_sweep.append(time.perf_counter() - t)
+                t_sweep = min(t_sweep)
+                t_eig_s = eigvals_ms(A) / 1e3
+            rows.append([f"sweep of {args.sweep} variations (job, 1 thread)", 1, f"{t_sweep * 1e3:.0f}", "",
                          t_sweep * 1e3 / args.sweep])
+            per_var = [[args.sweep, f"{t_sweep / args.sweep * 1e3:.3f}", f"{t_eig_s * 1e3:.3f}",
+                        f"{t_sweep / args.sweep / t_eig_s:.1f}"]]
             p50_fm = float(rows[0][2]) / 1e3
         t_eig = eigvals_ms(A)
         for r in rows:
@@ -91,6 +104,9 @@ def main() -> None:
     print(table(f"Stability queries over HTTP (warm; example wing, 14 modes + 8 lag states; one eigvals of its "
                 f"{A.shape[0]} x {A.shape[0]} Eq. 14 matrix = {t_eig:.3f} ms)",
                 ["query", "n", "p50 ms", "p99 / max ms", "eigvals-equivalents (p50; sweep: per variation)"], rows))
+    print()
+    print(table("Sweep job per variation, one thread, against one numpy.linalg.eigvals of the state size",
+                ["variations", "ms / variation", "eigvals ms", "eigvals-equivalents / variation"], per_var))
     print()
     print(table("FM query vs the direct full-order route for one variation",
                 ["model build s", "direct route s", "FM flutter p50 ms", "speed-up"],
