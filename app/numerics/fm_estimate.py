@@ -41,6 +41,7 @@ sites) handled exactly by the Woodbury identity with ``H = U^T B^-1 Y`` and
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -94,6 +95,18 @@ class EnergyNorm:
     D: np.ndarray
     family: np.ndarray
     exact: bool
+
+    @cached_property
+    def residual_rows(self) -> np.ndarray:
+        """The rows of ``R`` that are not exactly zero, then ``H``: ``F`` with ``F z = [R z; H z]``.
+
+        ``R`` is built from the eigenvalues of ``Y.T B^-1 Y`` clipped at zero,
+        so the rank the variations' patterns leave out (a spring's ``dK phi_b``
+        has rank one) shows as rows of exact zeros that add nothing to
+        ``||R z||``: a query leaves them out of its product.
+        """
+        R = self.R[np.any(self.R != 0, axis=1)]
+        return np.concatenate([R, self.H]) if self.D.size else R
 
     def to_arrays(self) -> dict[str, np.ndarray]:
         """Plain arrays (keys prefixed ``en_``) for the model's blob."""
@@ -277,6 +290,29 @@ def _blocks(F: np.ndarray, aK: np.ndarray, aM: np.ndarray, chi: np.ndarray, lam:
     return (F @ Z.reshape((bK + bM) * n_f, N * n_f)).reshape(rows, N, n_f)
 
 
+def _nearest_gap(theta: np.ndarray) -> np.ndarray:
+    """Distance from every value of each row of ``theta`` to the nearest other one (inf if none).
+
+    A row in descending order (``theta`` of ascending eigenvalues) needs only
+    its neighbours, and gives the same numbers as the all-pairs minimum; any
+    other row (negative shifted eigenvalues, NaN) takes the all-pairs form.
+    """
+    N, n_f = theta.shape
+    gap = np.full((N, n_f), np.inf)
+    if n_f < 2:
+        return gap
+    d = theta[:, :-1] - theta[:, 1:]
+    gap[:, 1:] = d
+    np.minimum(gap[:, :-1], d, out=gap[:, :-1])
+    other = ~(d >= 0).all(axis=1)
+    if other.any():
+        t = theta[other]
+        g = np.abs(t[:, :, None] - t[:, None, :])
+        g[:, np.arange(n_f), np.arange(n_f)] = np.inf
+        gap[other] = g.min(axis=2)
+    return gap
+
+
 def frequency_error(en: EnergyNorm, a: np.ndarray, has_dK: np.ndarray, has_dM: np.ndarray,
                     chi: np.ndarray, lam: np.ndarray, cancel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Estimated relative frequency error of every mode of every case.
@@ -319,22 +355,24 @@ def _estimate_chunks(en, a, aK, aM, chi, lam, cancel, err, eta) -> None:  # noqa
     """The body of :func:`frequency_error`, block by block (overflowing cases become NaN)."""
     N, n_f = lam.shape
     sigma = en.sigma
-    for s in range(0, N, _CHUNK):
-        e = slice(s, min(N, s + _CHUNK))
-        Rz = _blocks(en.R, aK[e], aM[e], chi[e], lam[e])
-        quad = np.einsum("mnf,mnf->nf", Rz, Rz)
-        if en.D.size:
-            w = np.moveaxis(_blocks(en.H, aK[e], aM[e], chi[e], lam[e]), 0, 1)      # (nb, r, n_f)
+    RH = en.residual_rows                 # R z and H z of a case and mode come out of one GEMM
+    r = en.D.size
+    m = RH.shape[0] - r
+    step = -(-N // -(-N // _CHUNK)) if N else 1          # equal blocks of at most _CHUNK cases
+    for s in range(0, N, step):
+        e = slice(s, min(N, s + step))
+        F = _blocks(RH, aK[e], aM[e], chi[e], lam[e])                                 # (m + r, nb, n_f)
+        quad = np.einsum("mnf,mnf->nf", F[:m], F[:m])
+        if r:
+            w = np.moveaxis(F[m:], 0, 1)                                              # (nb, r, n_f)
             c = a[e][:, en.family] * en.D[None, :]                                    # (nb, r)
-            A = np.eye(en.D.size)[None] + c[:, :, None] * en.S[None]                  # I + C S
+            A = np.eye(r)[None] + c[:, :, None] * en.S[None]                          # I + C S
             X = np.linalg.solve(A, c[:, :, None] * w)
             quad = quad - np.einsum("nrf,nrf->nf", w, X)
         mu = lam[e] - sigma
         et = np.sqrt(np.maximum(quad, 0.0) / mu)
         theta = 1.0 / mu
-        gap = np.abs(theta[:, :, None] - theta[:, None, :])
-        gap[:, np.arange(n_f), np.arange(n_f)] = np.inf
-        delta = np.minimum(theta, gap.min(axis=2))
+        delta = np.minimum(theta, _nearest_gap(theta))
         rel_mu = np.minimum(et**2 * theta / delta, et)
         d_lam = mu * rel_mu + cancel[e]
         lam_pos = np.maximum(lam[e], 0.0)

@@ -485,6 +485,40 @@ def test_energy_blocks_match_the_explicit_kronecker_form():
     assert np.allclose(_blocks(F, aK, aM, chi, lam), ref, rtol=1e-13, atol=1e-13 * np.abs(ref).max())
 
 
+def test_nearest_gap_matches_the_all_pairs_minimum():
+    # Rows of descending values use their neighbours only; any other row
+    # (unsorted, NaN, infinite) the all-pairs form: the numbers must be the same.
+    from app.numerics.fm_estimate import _nearest_gap
+
+    rng = np.random.default_rng(5)
+    theta = -np.sort(-rng.standard_normal((40, 6)) * 10.0 ** rng.integers(-8, 8, (40, 1)), axis=1)
+    theta[3, 2] = theta[3, 3]                                     # a double value: gap 0
+    theta[5] = rng.standard_normal(6)                             # not sorted
+    theta[7, 1] = np.nan
+    theta[9, 0] = np.inf
+    theta[11, :2] = np.inf
+    with np.errstate(invalid="ignore"):
+        ref = np.abs(theta[:, :, None] - theta[:, None, :])
+        got = _nearest_gap(theta)
+    ref[:, np.arange(6), np.arange(6)] = np.inf
+    ref = ref.min(axis=2)
+    assert np.array_equal(got, ref, equal_nan=True)
+    assert got[3, 2] == got[3, 3] == 0.0
+    assert np.array_equal(_nearest_gap(theta[:, :1]), np.full((40, 1), np.inf))
+
+
+def test_energy_residual_rows_leave_out_only_exact_zero_rows(plate):
+    # A spring's dK phi_b has rank one: the norm factor R has rows of exact
+    # zeros, which the query product leaves out.
+    en = plate[4].energy
+    F = en.residual_rows
+    zero = ~np.any(en.R != 0, axis=1)
+    assert zero.any()
+    assert F.shape == (int((~zero).sum()) + en.D.size, en.R.shape[1])
+    assert np.array_equal(F[: F.shape[0] - en.D.size], en.R[~zero])
+    assert np.array_equal(F[F.shape[0] - en.D.size:], en.H)
+
+
 @pytest.mark.parametrize("make", ["lattice", "tube"])
 def test_error_estimate_bounds_the_error_with_reused_lanczos_factors(make):
     """As the dense-plate bound test, on sparse models whose estimate reuses the Lanczos factors.
