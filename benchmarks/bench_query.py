@@ -6,6 +6,12 @@ Builds the example wing model and a generated plate-like model of ``--dof``
 DOFs in a temporary embedded deployment, starts uvicorn on loopback, and
 measures, in the same run, the FM query against a direct full-order
 re-analysis (new eigen solution of K+ΔK, M) of the same variation.
+
+The 10^4-case batch is timed ``--batch-repeats`` times, each time over HTTP,
+in-process (the numerics alone) and as one stacked ``eigh`` of as many
+n_f x n_f matrices, one after the other so that the three see the same load;
+the table gives the fastest of each and their ratios (on a shared machine the
+ratio to the stacked eigh is the number to compare between runs).
 """
 
 from __future__ import annotations
@@ -44,23 +50,29 @@ def _latencies(client: httpx.Client, url: str, bodies: list[dict]) -> list[float
     return out
 
 
-def _batch_breakdown(ctx, tenant_id, model_id, batch, label, t_http):  # noqa: ANN001, ANN202
-    """The batch's numerics in-process (Eqs. 16-23 and the error estimates) and the limit they approach:
-    one stacked ``eigh`` of as many n_f x n_f symmetric matrices."""
+def _batch_times(client: httpx.Client, url: str, ctx, tenant_id, model_id, batch, repeats: int):  # noqa: ANN001, ANN202
+    """Fastest of ``repeats`` rounds of: the batch over HTTP, its numerics in-process (Eqs. 16-23 and the
+    error estimates) and the limit they approach, one stacked ``eigh`` of as many n_f x n_f symmetric matrices."""
     from app.services.queries import load_reduced, solve_frequencies, values_matrix
 
     entry = load_reduced(ctx, tenant_id, model_id)
     vals = values_matrix(entry, batch=batch["batch"])
-    t0 = time.perf_counter()
-    solve_frequencies(entry, vals, "batch", threshold=entry.threshold)
-    t_num = time.perf_counter() - t0
     n_f = int(entry.reduced.n_f)
     A = np.random.default_rng(0).standard_normal((vals.shape[0], n_f, n_f))
     A = A @ np.swapaxes(A, 1, 2)
-    t0 = time.perf_counter()
-    np.linalg.eigh(A)
-    t_eig = time.perf_counter() - t0
-    return [label, f"{t_http:.3f}", f"{t_num:.3f}", f"{t_eig:.3f}", f"{t_http / t_eig:.1f}", f"{t_num / t_eig:.1f}"]
+    t_http, t_num, t_eig = [], [], []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        r = client.post(url, json=batch)
+        t_http.append(time.perf_counter() - t0)
+        r.raise_for_status()
+        t0 = time.perf_counter()
+        solve_frequencies(entry, vals, "batch", threshold=entry.threshold)
+        t_num.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        np.linalg.eigh(A)
+        t_eig.append(time.perf_counter() - t0)
+    return min(t_http), min(t_num), min(t_eig)
 
 
 def main() -> None:
@@ -68,6 +80,7 @@ def main() -> None:
     ap.add_argument("--dof", type=int, default=100_000)
     ap.add_argument("--requests", type=int, default=2000)
     ap.add_argument("--n-modes", type=int, default=20)
+    ap.add_argument("--batch-repeats", type=int, default=3, help="rounds of the 10^4-case batch timing (fastest kept)")
     args = ap.parse_args()
 
     from app.examples.bundled import example_definition, example_wing
@@ -110,12 +123,11 @@ def main() -> None:
                 for cl in clients:
                     cl.close()
                 batch = {"batch": {name: (nominal * np.geomspace(0.03, 21.0, 10_000)).tolist()}}
-                t0 = time.perf_counter()
-                r = c.post(url, json=batch)
-                t_batch = time.perf_counter() - t0
-                r.raise_for_status()
-                rows.append([label, f"{q[0]:.2f}", f"{q[1]:.2f}", f"{1 / statistics.mean(lat_s):.0f}", f"{conc:.0f}", f"{t_batch:.3f}"])
-                batch_rows.append(_batch_breakdown(ctx, tid, mid, batch, label, t_batch))
+                t_batch, t_num, t_eig = _batch_times(c, url, ctx, tid, mid, batch, args.batch_repeats)
+                rows.append([label, f"{q[0]:.2f}", f"{q[1]:.2f}", f"{1 / statistics.mean(lat_s):.0f}", f"{conc:.0f}",
+                             f"{t_batch:.3f}", f"{t_batch / t_eig:.1f}"])
+                batch_rows.append([label, f"{t_batch:.3f}", f"{t_num:.3f}", f"{t_eig:.3f}", f"{t_batch / t_eig:.2f}",
+                                   f"{t_num / t_eig:.2f}"])
 
             # direct full-order re-analysis of one variation vs the FM answer
             entry = load_reduced(ctx, tid, big_id)
@@ -135,7 +147,7 @@ def main() -> None:
             t_direct = time.perf_counter() - t0
 
     print(table("Frequency queries over HTTP (warm, sequential; concurrency 4 for req/s conc.)",
-                ["model", "p50 ms", "p99 ms", "req/s", "req/s conc.", "10^4 batch s"], rows))
+                ["model", "p50 ms", "p99 ms", "req/s", "req/s conc.", "10^4 batch s", "batch/eigh"], rows))
     print()
     print(table("Direct full-order re-analysis vs FM query (same variation, same run)",
                 ["model", "build s", "direct s", "FM numerics ms", "FM HTTP ms", "direct/FM(HTTP)", "direct/FM(numerics)"],
@@ -143,7 +155,8 @@ def main() -> None:
                   f"{t_direct / t_fm_http:.0f}x", f"{t_direct / t_fm_numeric:.0f}x"],
                  [f"wing {wing.n_dof} DOF", f"{t_wing:.2f}", "", "", "", "", ""]]))
     print()
-    print(table("10^4-case frequency batch (target <= 1 s over HTTP): HTTP against the numerics alone and one stacked eigh (same run)",
+    print(table("10^4-case frequency batch (target <= 1 s over HTTP): HTTP against the numerics alone and one stacked eigh "
+                f"(same run, fastest of {args.batch_repeats})",
                 ["model", "HTTP s", "numerics s", "stacked eigh s", "HTTP/eigh", "numerics/eigh"], batch_rows))
 
 

@@ -288,11 +288,19 @@ class _KeptShift:
 
 
 def _normalize_signs(V: np.ndarray) -> np.ndarray:
-    """Flip columns (last two axes) so each one's largest entry is positive."""
-    idx = np.argmax(np.abs(V), axis=-2)
-    pick = np.take_along_axis(V, idx[..., None, :], axis=-2)
-    sign = np.where(pick < 0, -1.0, 1.0)
-    return V * sign
+    """Flip columns (last two axes) so each one's largest entry is positive.
+
+    The largest entry is negative exactly when ``-min > max``; only a column
+    whose largest magnitude occurs with both signs needs the first such entry.
+    """
+    hi, lo = V.max(axis=-2), V.min(axis=-2)
+    neg = -lo > hi
+    tie = np.nonzero(-lo == hi)
+    if tie[0].size:
+        cols = np.moveaxis(V, -2, -1)[tie]                                  # (k, rows)
+        first = np.argmax(np.abs(cols), axis=-1)
+        neg[tie] = cols[np.arange(cols.shape[0]), first] < 0
+    return V * np.where(neg, -1.0, 1.0)[..., None, :]
 
 
 def _dense_modes(K: sp.csr_matrix, B: sp.csr_matrix, n_f: int, sigma: float):

@@ -59,7 +59,7 @@ _LOWRANK_RTOL = 1e-12
 #: Unit round-off used for the cancellation term of Eqs. 16-17.
 _EPS = np.finfo(np.float64).eps
 #: Cases per block in the vectorized estimate (bounds temporary memory).
-_CHUNK = 1024
+_CHUNK = 256
 _PREFIX = "en_"
 
 

@@ -572,3 +572,17 @@ def test_error_estimate_bounds_the_error_with_reused_lanczos_factors(make):
         e = sol.error[:, real]
         sig = e_own > 1e-6
         assert sig.any() and np.all((e[sig] > 0.5 * e_own[sig]) & (e[sig] < 2 * e_own[sig]))
+
+
+def test_normalize_signs_makes_the_first_largest_entry_of_each_column_positive():
+    # Reference: the sign of the first entry of largest magnitude (argmax), on
+    # small integers so that columns with +m and -m (ties) and zeros are common.
+    from app.numerics.fm import _normalize_signs
+
+    rng = np.random.default_rng(6)
+    for shape in [(40, 5, 4), (6, 6), (1, 1), (3, 2, 5, 4)]:
+        V = rng.integers(-3, 4, shape).astype(float)
+        idx = np.argmax(np.abs(V), axis=-2)
+        pick = np.take_along_axis(V, idx[..., None, :], axis=-2)
+        ref = V * np.where(pick < 0, -1.0, 1.0)
+        assert np.array_equal(_normalize_signs(V), ref), shape
