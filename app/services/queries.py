@@ -213,10 +213,17 @@ def values_matrix(
         if not variations:
             raise InvalidInput("give at least one variation", field="variations")
         vals = np.tile(entry.basic, (len(variations), 1))
-        for r, case in enumerate(variations):
-            check_names(case, f"variations[{r}]")
-            for k, v in case.items():
-                vals[r, index[k]] = v
+        first = tuple(variations[0])
+        if all(k in index for k in first) and all(tuple(case) == first for case in variations):
+            # Every case names the same parameters in the same order (a generated
+            # list usually does): its values are one array, written in one go.
+            if first:
+                vals[:, [index[k] for k in first]] = np.array([tuple(case.values()) for case in variations], dtype=float)
+        else:
+            for r, case in enumerate(variations):
+                check_names(case, f"variations[{r}]")
+                for k, v in case.items():
+                    vals[r, index[k]] = v
         field = "variations"
     else:
         variation = variation or {}
