@@ -11,7 +11,9 @@ The 10^4-case batch is timed ``--batch-repeats`` times, each time over HTTP,
 in-process (the numerics alone) and as one stacked ``eigh`` of as many
 n_f x n_f matrices, one after the other so that the three see the same load;
 the table gives the fastest of each and their ratios (on a shared machine the
-ratio to the stacked eigh is the number to compare between runs).
+ratio to the stacked eigh is the number to compare between runs), and the
+same in CPU time: the server process's for the HTTP request (with psutil),
+this thread's for the eigh.
 """
 
 from __future__ import annotations
@@ -50,9 +52,30 @@ def _latencies(client: httpx.Client, url: str, bodies: list[dict]) -> list[float
     return out
 
 
+def _server_cpu() -> float:
+    """CPU seconds used so far by the child processes (the uvicorn server), NaN without psutil."""
+    try:
+        import psutil
+    except ImportError:
+        return float("nan")
+    total = 0.0
+    for p in psutil.Process().children(recursive=True):
+        try:
+            t = p.cpu_times()
+        except psutil.Error:
+            continue
+        total += t.user + t.system
+    return total
+
+
 def _batch_times(client: httpx.Client, url: str, ctx, tenant_id, model_id, batch, repeats: int):  # noqa: ANN001, ANN202
-    """Fastest of ``repeats`` rounds of: the batch over HTTP, its numerics in-process (Eqs. 16-23 and the
-    error estimates) and the limit they approach, one stacked ``eigh`` of as many n_f x n_f symmetric matrices."""
+    """Fastest of ``repeats`` rounds of: the batch over HTTP (wall clock and the server's CPU time), its
+    numerics in-process (Eqs. 16-23 and the error estimates), and the limit they approach, one stacked
+    ``eigh`` of as many n_f x n_f symmetric matrices (wall clock and CPU time).
+
+    CPU times do not count the time a loaded machine makes a process wait, so
+    their ratio moves less with other work on the machine than the wall-clock one.
+    """
     from app.services.queries import load_reduced, solve_frequencies, values_matrix
 
     entry = load_reduced(ctx, tenant_id, model_id)
@@ -60,19 +83,21 @@ def _batch_times(client: httpx.Client, url: str, ctx, tenant_id, model_id, batch
     n_f = int(entry.reduced.n_f)
     A = np.random.default_rng(0).standard_normal((vals.shape[0], n_f, n_f))
     A = A @ np.swapaxes(A, 1, 2)
-    t_http, t_num, t_eig = [], [], []
+    t = {k: [] for k in ("http", "server_cpu", "num", "eig", "eig_cpu")}
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        c0, t0 = _server_cpu(), time.perf_counter()
         r = client.post(url, json=batch)
-        t_http.append(time.perf_counter() - t0)
+        t["http"].append(time.perf_counter() - t0)
+        t["server_cpu"].append(_server_cpu() - c0)
         r.raise_for_status()
         t0 = time.perf_counter()
         solve_frequencies(entry, vals, "batch", threshold=entry.threshold)
-        t_num.append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
+        t["num"].append(time.perf_counter() - t0)
+        c0, t0 = time.thread_time(), time.perf_counter()
         np.linalg.eigh(A)
-        t_eig.append(time.perf_counter() - t0)
-    return min(t_http), min(t_num), min(t_eig)
+        t["eig"].append(time.perf_counter() - t0)
+        t["eig_cpu"].append(time.thread_time() - c0)
+    return {k: min(v) for k, v in t.items()}
 
 
 def main() -> None:
@@ -123,11 +148,12 @@ def main() -> None:
                 for cl in clients:
                     cl.close()
                 batch = {"batch": {name: (nominal * np.geomspace(0.03, 21.0, 10_000)).tolist()}}
-                t_batch, t_num, t_eig = _batch_times(c, url, ctx, tid, mid, batch, args.batch_repeats)
+                bt = _batch_times(c, url, ctx, tid, mid, batch, args.batch_repeats)
                 rows.append([label, f"{q[0]:.2f}", f"{q[1]:.2f}", f"{1 / statistics.mean(lat_s):.0f}", f"{conc:.0f}",
-                             f"{t_batch:.3f}", f"{t_batch / t_eig:.1f}"])
-                batch_rows.append([label, f"{t_batch:.3f}", f"{t_num:.3f}", f"{t_eig:.3f}", f"{t_batch / t_eig:.2f}",
-                                   f"{t_num / t_eig:.2f}"])
+                             f"{bt['http']:.3f}", f"{bt['http'] / bt['eig']:.1f}"])
+                batch_rows.append([label, f"{bt['http']:.3f}", f"{bt['num']:.3f}", f"{bt['eig']:.3f}",
+                                   f"{bt['http'] / bt['eig']:.2f}", f"{bt['num'] / bt['eig']:.2f}",
+                                   f"{bt['server_cpu']:.3f}", f"{bt['eig_cpu']:.3f}", f"{bt['server_cpu'] / bt['eig_cpu']:.2f}"])
 
             # direct full-order re-analysis of one variation vs the FM answer
             entry = load_reduced(ctx, tid, big_id)
@@ -157,7 +183,8 @@ def main() -> None:
     print()
     print(table("10^4-case frequency batch (target <= 1 s over HTTP): HTTP against the numerics alone and one stacked eigh "
                 f"(same run, fastest of {args.batch_repeats})",
-                ["model", "HTTP s", "numerics s", "stacked eigh s", "HTTP/eigh", "numerics/eigh"], batch_rows))
+                ["model", "HTTP s", "numerics s", "stacked eigh s", "HTTP/eigh", "numerics/eigh",
+                 "server CPU s", "eigh CPU s", "server CPU/eigh CPU"], batch_rows))
 
 
 if __name__ == "__main__":

@@ -288,7 +288,7 @@ class _KeptShift:
 
 
 def _normalize_signs(V: np.ndarray) -> np.ndarray:
-    """Flip columns (last two axes) so each one's largest entry is positive.
+    """Flip columns (last two axes) so each one's largest entry is positive, in place; returns ``V``.
 
     The largest entry is negative exactly when ``-min > max``; only a column
     whose largest magnitude occurs with both signs needs the first such entry.
@@ -300,7 +300,7 @@ def _normalize_signs(V: np.ndarray) -> np.ndarray:
         cols = np.moveaxis(V, -2, -1)[tie]                                  # (k, rows)
         first = np.argmax(np.abs(cols), axis=-1)
         neg[tie] = cols[np.arange(cols.shape[0]), first] < 0
-    return V * np.where(neg, -1.0, 1.0)[..., None, :]
+    return np.multiply(V, np.where(neg, -1.0, 1.0)[..., None, :], out=V)
 
 
 def _dense_modes(K: sp.csr_matrix, B: sp.csr_matrix, n_f: int, sigma: float):
@@ -1260,7 +1260,8 @@ def solve_variations(model: ReducedModel, values, *, dofs=None,
         # Stiffness-only variations: GM_ba = I exactly, so the Cholesky
         # reduction below would be the identity (bit for bit); skipping it
         # saves about a third of a large batch.
-        C = 0.5 * (GK + np.swapaxes(GK, 1, 2))
+        C = GK + np.swapaxes(GK, 1, 2)
+        C *= 0.5
         lam, Yv = np.linalg.eigh(C)                                                       # Eq. 23
         chi = _normalize_signs(Yv)                                                        # Eq. 19
     else:
@@ -1274,7 +1275,8 @@ def solve_variations(model: ReducedModel, values, *, dofs=None,
             ) from None
         Linv = np.linalg.inv(L)
         C = Linv @ GK @ np.swapaxes(Linv, 1, 2)
-        C = 0.5 * (C + np.swapaxes(C, 1, 2))
+        C = C + np.swapaxes(C, 1, 2)
+        C *= 0.5
         lam, Yv = np.linalg.eigh(C)                                                       # Eq. 23
         chi = _normalize_signs(np.swapaxes(Linv, 1, 2) @ Yv)                              # Eq. 19
 
