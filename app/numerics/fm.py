@@ -1254,7 +1254,10 @@ def solve_variations(model: ReducedModel, values, *, dofs=None,
 
     delta = V - model.basic_values[None, :]              # Delta_a relative to the basic case
     eye = np.eye(n_f)
-    GM = eye + (delta @ model.dM_b.reshape(P, n_f * n_f)).reshape(N, n_f, n_f)          # Eq. 16
+    if model.dM_b.any():
+        GM = eye + (delta @ model.dM_b.reshape(P, n_f * n_f)).reshape(N, n_f, n_f)      # Eq. 16
+    else:
+        GM = np.tile(eye, (N, 1, 1))                  # the same numbers: delta is finite, dM_b zero
     GK = np.diag(model.omega_b**2) + (delta @ model.dK_b.reshape(P, n_f * n_f)).reshape(N, n_f, n_f)  # Eq. 17
     if not model.has_dM.any():
         # Stiffness-only variations: GM_ba = I exactly, so the Cholesky

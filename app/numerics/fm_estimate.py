@@ -366,8 +366,11 @@ def _estimate_chunks(en, a, aK, aM, chi, lam, cancel, err, eta) -> None:  # noqa
         if r:
             w = np.moveaxis(F[m:], 0, 1)                                              # (nb, r, n_f)
             c = a[e][:, en.family] * en.D[None, :]                                    # (nb, r)
-            A = np.eye(r)[None] + c[:, :, None] * en.S[None]                          # I + C S
-            X = np.linalg.solve(A, c[:, :, None] * w)
+            if r == 1:                                                                # one spring: a division
+                X = (c[:, :, None] * w) / (1.0 + c[:, :, None] * en.S[None])
+            else:
+                A = np.eye(r)[None] + c[:, :, None] * en.S[None]                      # I + C S
+                X = np.linalg.solve(A, c[:, :, None] * w)
             quad = quad - np.einsum("nrf,nrf->nf", w, X)
         mu = lam[e] - sigma
         et = np.sqrt(np.maximum(quad, 0.0) / mu)
