@@ -58,7 +58,9 @@ LOWRANK_MAX_SUPPORT = 1000
 _LOWRANK_RTOL = 1e-12
 #: Unit round-off used for the cancellation term of Eqs. 16-17.
 _EPS = np.finfo(np.float64).eps
-#: Cases per block in the vectorized estimate (bounds temporary memory).
+#: Most cases per block of the vectorized estimate: a block's temporaries (about
+#: 20 kB per case for n_f = 20 and one spring family) stay in the CPU cache, which
+#: makes a large batch faster than blocks of a thousand cases.
 _CHUNK = 256
 _PREFIX = "en_"
 
@@ -358,7 +360,8 @@ def _estimate_chunks(en, a, aK, aM, chi, lam, cancel, err, eta) -> None:  # noqa
     RH = en.residual_rows                 # R z and H z of a case and mode come out of one GEMM
     r = en.D.size
     m = RH.shape[0] - r
-    step = -(-N // -(-N // _CHUNK)) if N else 1          # equal blocks of at most _CHUNK cases
+    blocks = max(1, -(-N // _CHUNK))
+    step = max(1, -(-N // blocks))                        # equal blocks of at most _CHUNK cases
     for s in range(0, N, step):
         e = slice(s, min(N, s + step))
         F = _blocks(RH, aK[e], aM[e], chi[e], lam[e])                                 # (m + r, nb, n_f)
