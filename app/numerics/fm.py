@@ -288,11 +288,19 @@ class _KeptShift:
 
 
 def _normalize_signs(V: np.ndarray) -> np.ndarray:
-    """Flip columns (last two axes) so each one's largest entry is positive."""
-    idx = np.argmax(np.abs(V), axis=-2)
-    pick = np.take_along_axis(V, idx[..., None, :], axis=-2)
-    sign = np.where(pick < 0, -1.0, 1.0)
-    return V * sign
+    """Flip columns (last two axes) so each one's largest entry is positive, in place; returns ``V``.
+
+    The largest entry is negative exactly when ``-min > max``; only a column
+    whose largest magnitude occurs with both signs needs the first such entry.
+    """
+    hi, lo = V.max(axis=-2), V.min(axis=-2)
+    neg = -lo > hi
+    tie = np.nonzero(-lo == hi)
+    if tie[0].size:
+        cols = np.moveaxis(V, -2, -1)[tie]                                  # (k, rows)
+        first = np.argmax(np.abs(cols), axis=-1)
+        neg[tie] = cols[np.arange(cols.shape[0]), first] < 0
+    return np.multiply(V, np.where(neg, -1.0, 1.0)[..., None, :], out=V)
 
 
 def _dense_modes(K: sp.csr_matrix, B: sp.csr_matrix, n_f: int, sigma: float):
@@ -1246,13 +1254,17 @@ def solve_variations(model: ReducedModel, values, *, dofs=None,
 
     delta = V - model.basic_values[None, :]              # Delta_a relative to the basic case
     eye = np.eye(n_f)
-    GM = eye + (delta @ model.dM_b.reshape(P, n_f * n_f)).reshape(N, n_f, n_f)          # Eq. 16
+    if model.dM_b.any():
+        GM = eye + (delta @ model.dM_b.reshape(P, n_f * n_f)).reshape(N, n_f, n_f)      # Eq. 16
+    else:
+        GM = np.tile(eye, (N, 1, 1))                  # the same numbers: delta is finite, dM_b zero
     GK = np.diag(model.omega_b**2) + (delta @ model.dK_b.reshape(P, n_f * n_f)).reshape(N, n_f, n_f)  # Eq. 17
     if not model.has_dM.any():
         # Stiffness-only variations: GM_ba = I exactly, so the Cholesky
         # reduction below would be the identity (bit for bit); skipping it
         # saves about a third of a large batch.
-        C = 0.5 * (GK + np.swapaxes(GK, 1, 2))
+        C = GK + np.swapaxes(GK, 1, 2)
+        C *= 0.5
         lam, Yv = np.linalg.eigh(C)                                                       # Eq. 23
         chi = _normalize_signs(Yv)                                                        # Eq. 19
     else:
@@ -1266,7 +1278,8 @@ def solve_variations(model: ReducedModel, values, *, dofs=None,
             ) from None
         Linv = np.linalg.inv(L)
         C = Linv @ GK @ np.swapaxes(Linv, 1, 2)
-        C = 0.5 * (C + np.swapaxes(C, 1, 2))
+        C = C + np.swapaxes(C, 1, 2)
+        C *= 0.5
         lam, Yv = np.linalg.eigh(C)                                                       # Eq. 23
         chi = _normalize_signs(np.swapaxes(Linv, 1, 2) @ Yv)                              # Eq. 19
 

@@ -485,6 +485,40 @@ def test_energy_blocks_match_the_explicit_kronecker_form():
     assert np.allclose(_blocks(F, aK, aM, chi, lam), ref, rtol=1e-13, atol=1e-13 * np.abs(ref).max())
 
 
+def test_nearest_gap_matches_the_all_pairs_minimum():
+    # Rows of descending values use their neighbours only; any other row
+    # (unsorted, NaN, infinite) the all-pairs form: the numbers must be the same.
+    from app.numerics.fm_estimate import _nearest_gap
+
+    rng = np.random.default_rng(5)
+    theta = -np.sort(-rng.standard_normal((40, 6)) * 10.0 ** rng.integers(-8, 8, (40, 1)), axis=1)
+    theta[3, 2] = theta[3, 3]                                     # a double value: gap 0
+    theta[5] = rng.standard_normal(6)                             # not sorted
+    theta[7, 1] = np.nan
+    theta[9, 0] = np.inf
+    theta[11, :2] = np.inf
+    with np.errstate(invalid="ignore"):
+        ref = np.abs(theta[:, :, None] - theta[:, None, :])
+        got = _nearest_gap(theta)
+    ref[:, np.arange(6), np.arange(6)] = np.inf
+    ref = ref.min(axis=2)
+    assert np.array_equal(got, ref, equal_nan=True)
+    assert got[3, 2] == got[3, 3] == 0.0
+    assert np.array_equal(_nearest_gap(theta[:, :1]), np.full((40, 1), np.inf))
+
+
+def test_energy_residual_rows_leave_out_only_exact_zero_rows(plate):
+    # A spring's dK phi_b has rank one: the norm factor R has rows of exact
+    # zeros, which the query product leaves out.
+    en = plate[4].energy
+    F = en.residual_rows
+    zero = ~np.any(en.R != 0, axis=1)
+    assert zero.any()
+    assert F.shape == (int((~zero).sum()) + en.D.size, en.R.shape[1])
+    assert np.array_equal(F[: F.shape[0] - en.D.size], en.R[~zero])
+    assert np.array_equal(F[F.shape[0] - en.D.size:], en.H)
+
+
 @pytest.mark.parametrize("make", ["lattice", "tube"])
 def test_error_estimate_bounds_the_error_with_reused_lanczos_factors(make):
     """As the dense-plate bound test, on sparse models whose estimate reuses the Lanczos factors.
@@ -538,3 +572,17 @@ def test_error_estimate_bounds_the_error_with_reused_lanczos_factors(make):
         e = sol.error[:, real]
         sig = e_own > 1e-6
         assert sig.any() and np.all((e[sig] > 0.5 * e_own[sig]) & (e[sig] < 2 * e_own[sig]))
+
+
+def test_normalize_signs_makes_the_first_largest_entry_of_each_column_positive():
+    # Reference: the sign of the first entry of largest magnitude (argmax), on
+    # small integers so that columns with +m and -m (ties) and zeros are common.
+    from app.numerics.fm import _normalize_signs
+
+    rng = np.random.default_rng(6)
+    for shape in [(40, 5, 4), (6, 6), (1, 1), (3, 2, 5, 4)]:
+        V = rng.integers(-3, 4, shape).astype(float)
+        idx = np.argmax(np.abs(V), axis=-2)
+        pick = np.take_along_axis(V, idx[..., None, :], axis=-2)
+        ref = V * np.where(pick < 0, -1.0, 1.0)
+        assert np.array_equal(_normalize_signs(V), ref), shape
