@@ -6,6 +6,10 @@ The example wing gets four trailing-edge flap segments (strip theory with
 Theodorsen's flap terms), each driven by a third-order actuator, and a tip
 pitch-rate sensor feeding all four (a zero-order law, as in the paper).  The
 basic system is fitted with an 8-lag Minimum-State approximation.
+
+Each closed-loop row is compared with the open-loop one on the same model in
+the same run (``closed / open``): the flutter query's p50 latency, and the
+sweep job of the same variations.
 """
 
 from __future__ import annotations
@@ -64,6 +68,7 @@ def main() -> None:
         with server(env) as base, httpx.Client(base_url=base, headers={"X-API-Key": key}, timeout=3600) as c:
             url = f"/v1/models/{mid}/flutter"
             ks = wing.k_theta * np.random.default_rng(2).uniform(0.03, 21.0, args.requests)
+            p50 = {}
             for loop in ("open", "closed"):
                 c.post(url, json={"flight": FLIGHT, "loop": loop}).raise_for_status()
                 lat = []
@@ -72,15 +77,22 @@ def main() -> None:
                     c.post(url, json={"variation": {"k_theta": float(k)}, "flight": FLIGHT, "loop": loop}).raise_for_status()
                     lat.append(time.perf_counter() - t)
                 q = np.quantile(lat, [0.5, 0.99]) * 1e3
-                rows.append([f"flutter ({loop} loop)", args.requests, f"{q[0]:.1f}", f"{q[1]:.1f}"])
+                p50[loop] = q[0]
+                ratio = "" if loop == "open" else f"{p50['closed'] / p50['open']:.2f}"
+                rows.append([f"flutter ({loop} loop)", args.requests, f"{q[0]:.1f}", f"{q[1]:.1f}", ratio])
             grid = (wing.k_theta * np.geomspace(0.03, 21.0, args.sweep)).tolist()
-            c.post(f"/v1/models/{mid}/sweep-jobs", json={"parameters": {"k_theta": grid}, "frequencies": False,
-                                                         "flutter": {"flight": FLIGHT, "loop": "closed"}}).raise_for_status()
-            t = time.perf_counter()
-            assert run_once(ctx) == "succeeded"
-            rows.append([f"closed-loop sweep of {args.sweep} variations (job)", 1, f"{(time.perf_counter() - t) * 1e3:.0f}", ""])
+            job = {}
+            for loop in ("open", "closed"):
+                c.post(f"/v1/models/{mid}/sweep-jobs", json={"parameters": {"k_theta": grid}, "frequencies": False,
+                                                             "flutter": {"flight": FLIGHT, "loop": loop}}).raise_for_status()
+                t = time.perf_counter()
+                assert run_once(ctx) == "succeeded"
+                job[loop] = time.perf_counter() - t
+                ratio = "" if loop == "open" else f"{job['closed'] / job['open']:.2f}"
+                rows.append([f"{loop}-loop sweep of {args.sweep} variations (job)", 1, f"{job[loop] * 1e3:.0f}", "",
+                             ratio])
     print(table("Closed-loop queries over HTTP (example wing: 14 modes + 8 MS lags + 4 x 3rd-order actuators)",
-                ["query", "n", "p50 ms", "p99 ms"], rows))
+                ["query", "n", "p50 ms", "p99 ms", "closed / open"], rows))
 
 
 if __name__ == "__main__":

@@ -52,7 +52,8 @@ import numpy as np
 from ..sensitivity import Aero, _null_vectors, relative_errors
 from ..stability.path import _dcoeffs, _flight_coeffs
 from .blocks import _law_arrays
-from .loop import _aero_parts, _closed_matrix, _setup_loop
+from ..stability.crossing import _root_at
+from .loop import _aero_parts, _closed_matrix, _command_groups, _reduce_actuators, _setup_loop
 
 __all__ = ["ClosedLoopPerturbation", "closed_loop_flutter_error", "closed_loop_perturbation"]
 
@@ -69,11 +70,25 @@ class _Assembly:
     law: tuple
     rho: float | None
     V_fixed: float | None
+    groups: tuple | None = None  # the actuator groups ``ctx`` was reduced by (:func:`~.loop._command_groups`)
+    full: dict | None = None  # the loop with every actuator state, when ``ctx`` is reduced
 
     def V(self, q: np.ndarray) -> np.ndarray:
         if self.rho is not None:
             return np.sqrt(2.0 * np.maximum(q, 0.0) / self.rho)
         return np.full(np.shape(q), float(self.V_fixed))
+
+    def keeps(self, dlaw: tuple) -> bool:
+        """Whether law directions ``dlaw`` (``(dA_c, dB_c, dC_c, dD_c)``, each (..., P, ...)) leave the
+        reduction exact: rows of never-commanded actuators stay zero, followers keep their leader's row."""
+        if self.full is None:
+            return True
+        rows = np.concatenate([np.asarray(dlaw[3]), np.asarray(dlaw[2])], axis=-1)
+        for i, g in enumerate(self.groups):
+            ref = 0.0 if g < 0 else rows[..., g, :]
+            if g != i and not np.all(rows[..., i, :] == ref):
+                return False
+        return True
 
     def base(self) -> dict:
         s = self.system
@@ -138,7 +153,11 @@ class ClosedLoopPerturbation:
     lam_q : ndarray, complex, shape (m,)
         ``d lambda / dq`` along the flight path.
     assembly : _Assembly
-        The case's closed-loop matrix as a function of ``q`` and of its parts.
+        The case's closed-loop matrix as a function of ``q`` and of its parts
+        (without the actuator states the law cannot excite, whose roots never
+        move: the eigenvectors ``x, y`` are those of that matrix).
+    sep : ndarray, shape (m,), optional
+        Distance from each root to the nearest other root of its matrix.
     """
 
     q: np.ndarray
@@ -148,6 +167,14 @@ class ClosedLoopPerturbation:
     y: np.ndarray
     lam_q: np.ndarray
     assembly: _Assembly
+    sep: np.ndarray | None = None
+
+    def unreduced(self) -> "ClosedLoopPerturbation":
+        """The same crossings on the loop with every actuator state (itself when nothing was left out)."""
+        asm = self.assembly
+        if asm.full is None:
+            return self
+        return _perturbation(dataclasses.replace(asm, ctx=asm.full, groups=None, full=None), self.q, self.lam)
 
     def eigenvalue_shift(self, dA) -> np.ndarray:
         """``y^H dA x / y^H x`` for ``dA`` of shape (m, ..., N, N)."""
@@ -184,6 +211,9 @@ class ClosedLoopPerturbation:
             d["Mx"] = Mx
         if dlaw is not None:
             d["law"] = tuple(np.asarray(x, dtype=float) for x in dlaw)
+            if not self.assembly.keeps(d["law"]):
+                # The law's change commands actuator states the reduced loop leaves out.
+                return self.unreduced().response(dGM=dGM, dGB=dGB, dGK=dGK, dM_c=dM_c, dlaw=dlaw)
         if not d:
             raise ValueError("response: give at least one direction")
         P = (d["law"][0] if "law" in d else next(iter(d.values()))).shape[0]
@@ -240,19 +270,32 @@ def closed_loop_perturbation(system, actuators, sensors, law, q, eigenvalue, *, 
     ctx, law = _setup_loop(system, actuators, sensors, law, M_cb)
     if rho is None and (V is None or not float(V) > 0):
         raise ValueError("V: a positive airspeed (or rho for matched conditions) is required")
-    asm = _Assembly(system, ctx, _law_arrays(law), None if rho is None else float(rho),
-                    None if V is None else float(V))
+    groups = _command_groups(ctx["acts"], _law_arrays(law))
+    red, fixed = _reduce_actuators(ctx, groups)
+    asm = _Assembly(system, red, _law_arrays(law), None if rho is None else float(rho),
+                    None if V is None else float(V), tuple(int(g) for g in groups), ctx if fixed.size else None)
+    if not fixed.size:
+        asm = dataclasses.replace(asm, groups=None)
+    return _perturbation(asm, q, eigenvalue)
+
+
+def _perturbation(asm: _Assembly, q, eigenvalue) -> ClosedLoopPerturbation:
+    """:func:`closed_loop_perturbation` on the assembly ``asm``."""
     q = np.atleast_1d(np.asarray(q, dtype=float))
     guess = np.atleast_1d(np.asarray(eigenvalue, dtype=complex))
     if q.size == 0:
         e = np.zeros((0, 0), complex)
         return ClosedLoopPerturbation(q, np.zeros(0), np.zeros(0, complex), e, e, np.zeros(0, complex), asm)
     A = asm.matrix(q)
-    lam = _nearest(np.linalg.eigvals(A), guess)
+    w = np.linalg.eigvals(A)
+    lam = _nearest(w, guess)
     N = A.shape[-1]
     x, y = _null_vectors(A - lam[:, None, None] * np.eye(N))
     omega = np.abs(lam.imag)
-    pert = ClosedLoopPerturbation(q, omega, lam, x, y, np.zeros(q.size, complex), asm)
+    # Distance to the nearest other root, which bounds how far a root may be continued (_table_point).
+    d = np.abs(w - lam[:, None])
+    d[np.arange(q.size), d.argmin(axis=1)] = np.inf
+    pert = ClosedLoopPerturbation(q, omega, lam, x, y, np.zeros(q.size, complex), asm, d.min(axis=1))
     return dataclasses.replace(pert, lam_q=pert.eigenvalue_shift(asm.d_q(q)))
 
 
@@ -262,6 +305,24 @@ def _nearest(w: np.ndarray, guess: np.ndarray) -> np.ndarray:
     lam = np.take_along_axis(w, np.abs(w - g[:, None]).argmin(axis=1)[:, None], axis=1)[:, 0]
     # A real root of a real matrix: drop the round-off imaginary part.
     return np.where(guess.imag == 0, lam.real + 0j, lam)
+
+
+def _root_near(A: np.ndarray, lam_pred: np.ndarray, x0: np.ndarray, sep: np.ndarray):
+    """Per matrix ``A[e]``, its eigenvalue nearest ``lam_pred[e]`` and (where continued) its eigenvector.
+
+    Shifted inverse and Rayleigh-quotient iterations from ``x0`` (the
+    crossing's eigenvector); a root found within a quarter of ``sep`` (the
+    unperturbed root's distance to its nearest neighbour) of the prediction
+    is the nearest one, otherwise the full eigenvalue solution decides.
+    """
+    lam, x, ok = _root_at(A, lam_pred, x0, True)
+    ok &= np.abs(lam - lam_pred) <= 0.25 * sep
+    bad = np.flatnonzero(~ok)
+    if bad.size:
+        W = np.linalg.eigvals(A[bad])
+        lam[bad] = np.take_along_axis(W, np.abs(W - lam_pred[bad][:, None]).argmin(axis=1)[:, None], axis=1)[:, 0]
+        x[bad] = x0[bad]
+    return lam, x
 
 
 def _table_point(pert: ClosedLoopPerturbation, mismatch, max_steps: int):
@@ -281,6 +342,8 @@ def _table_point(pert: ClosedLoopPerturbation, mismatch, max_steps: int):
     q, w = q0.copy(), w0.copy()
     static = w0 == 0.0
     lam_pred = pert.lam.copy()
+    x = pert.x.copy()
+    sep = pert.sep if pert.sep is not None else np.zeros(q.size)
     act = np.ones(q.size, bool)
     b = asm.system.b
     for step in range(max_steps):
@@ -296,8 +359,7 @@ def _table_point(pert: ClosedLoopPerturbation, mismatch, max_steps: int):
             # The prediction of the perturbed root: first order in the mismatch.
             sub = ClosedLoopPerturbation(q[i], w[i], pert.lam[i], pert.x[i], pert.y[i], pert.lam_q[i], asm)
             lam_pred[i] = pert.lam[i] + sub.eigenvalue_shift(A - asm.matrix(q[i]))
-        W = np.linalg.eigvals(A)
-        lam = np.take_along_axis(W, np.abs(W - lam_pred[i][:, None]).argmin(axis=1)[:, None], axis=1)[:, 0]
+        lam, x[i] = _root_near(A, lam_pred[i], x[i], sep[i])
         lam = np.where(static[i], lam.real + 0j, lam)
         lq = pert.lam_q[i]
         with np.errstate(divide="ignore", invalid="ignore"):

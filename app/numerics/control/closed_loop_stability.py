@@ -4,8 +4,11 @@ That matrix is Eq. 14 augmented by actuator and control states (:mod:`.loop`).
 
 :func:`closed_loop_flutter` and :func:`closed_loop_flutter_sweep` track its
 roots over flight conditions and structural variations (stacked by
-:func:`~.loop._closed_matrix`, the ``q``-derivative for the Newton location
-by complex step).  They return the same public records
+:func:`~.loop._closed_matrix` on the loop without the actuator states the
+law cannot excite, :func:`~.loop._reduce_actuators`; matched flight without
+actuator feed-through from the affine terms of :func:`~.loop._affine_terms`,
+which also give the exact ``q``-derivative for the Newton location, else
+that derivative by complex step).  They return the same public records
 (:class:`~app.numerics.stability.FlutterResult`,
 :class:`~app.numerics.stability.Crossing`,
 :class:`~app.numerics.stability.RootLocus`,
@@ -18,6 +21,7 @@ stationary roots as nobody's competitor.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import ClassVar
 
@@ -34,7 +38,17 @@ from ..stability.sweep import _N_POINTS_SWEEP, _k_range, _sweep_parallel
 from ..stability.tracking import _locus
 from ..statespace import AeroelasticSystem, _aero, _real_array
 from .blocks import Actuator, ControlLaw, _check_law, _law_arrays
-from .loop import _aero_parts, _closed_matrix, _setup, _setup_loop
+from .loop import (
+    _aero_parts,
+    _affine_dq,
+    _affine_matrix,
+    _affine_terms,
+    _closed_matrix,
+    _command_groups,
+    _reduce_actuators,
+    _setup,
+    _setup_loop,
+)
 
 
 def _complex_step(build, q, c1, c2, vb, dc1, dc2, dvb):
@@ -67,7 +81,7 @@ def _assign_roots(ref: np.ndarray, w: np.ndarray) -> np.ndarray:
 
 def _extra_poles(ctx, law: ControlLaw):
     """Open-loop actuator and controller poles with their branch kinds."""
-    acts = np.concatenate([a.poles for a in ctx["acts"]]).astype(complex)
+    acts = np.concatenate([np.zeros(0, complex)] + [a.poles for a in ctx["acts"]]).astype(complex)
     ctrl = np.linalg.eigvals(law.A_c).astype(complex) if law.n_states else np.zeros(0, complex)
     return np.concatenate([acts, ctrl]), ["actuator"] * acts.size + ["controller"] * ctrl.size
 
@@ -77,28 +91,56 @@ class _ClosedLoopSweep(_Sweep):
     """The closed-loop matrix along a flight-condition sweep, in the interface of the open-loop tracker.
 
     :mod:`app.numerics.stability` tracks it, locates its crossings (Newton
-    with the complex-step ``dA/dq``) and names its branches through
+    with the exact ``dA/dq``) and names its branches through
     :meth:`identify`: the open-loop structural and lag names of Eq. 14 plus
     the actuator and controller poles, carried over to the closed-loop roots
     at the reference point by nearest-root assignment.
+
+    The matrices are those of the loop without the actuator states the law
+    cannot excite (:func:`~.loop._reduce_actuators`, ``red``); their roots
+    ``fixed`` never move and are appended to every eigenvalue set, so the
+    tracker sees every closed-loop root (and leaves those out as
+    stationary).  Matched flight with no actuator feed-through assembles
+    them from the affine terms (:func:`~.loop._affine_terms`), which also
+    give ``dA/dq``; otherwise the full assembly, ``dA/dq`` by complex step.
     """
 
     ctx: dict = field(default_factory=dict)
     law: ControlLaw | None = None
+    red: dict = field(default_factory=dict)
+    fixed: np.ndarray = field(default_factory=lambda: np.zeros(0, complex))
+    terms: np.ndarray | None = None
     method: ClassVar[str] = "closed-loop state-space"
+
+    def __post_init__(self):
+        s = self.system
+        if self.rho is not None:
+            self.terms = _affine_terms(_aero_parts(s), self.red, _law_arrays(self.law), s.GM, s.GB, s.GK,
+                                       self.ctx["Mx"], 0.5 * self.rho * s.b ** 2)
 
     @property
     def N(self) -> int:
-        return self.system.n_states + self.ctx["act"][0].shape[0] + self.law.n_states
+        """States of the matrices the crossings are located on (the stationary ones left out)."""
+        return self.system.n_states + self.red["act"][0].shape[0] + self.law.n_states
 
     def _build(self, q, c1, c2, vb):
         s = self.system
-        return _closed_matrix(_aero_parts(s), self.ctx, _law_arrays(self.law), s.GM, s.GB, s.GK, self.ctx["Mx"],
+        return _closed_matrix(_aero_parts(s), self.red, _law_arrays(self.law), s.GM, s.GB, s.GK, self.ctx["Mx"],
                               q, c1, c2, vb)
 
     def matrices(self, q) -> np.ndarray:
         q = np.atleast_1d(np.asarray(q, dtype=float))
-        return self._build(q, *_flight_coeffs(self.rho, self.system.b, q, self.V(q)))
+        c1, c2, vb = _flight_coeffs(self.rho, self.system.b, q, self.V(q))
+        if self.terms is not None:
+            return _affine_matrix(self.terms, q, c1, vb)
+        return self._build(q, c1, c2, vb)
+
+    def _with_fixed(self, w: np.ndarray) -> np.ndarray:
+        return np.concatenate([w, np.broadcast_to(self.fixed, w.shape[:-1] + self.fixed.shape)], axis=-1)
+
+    def eigvals(self, q):
+        """Every closed-loop root at ``q``: the reduced matrix's, then the stationary actuator roots."""
+        return self._with_fixed(super().eigvals(q))
 
     def paired(self, idx, q):
         return self.matrices(q)
@@ -106,6 +148,9 @@ class _ClosedLoopSweep(_Sweep):
     def paired_d(self, idx, q):
         q = np.atleast_1d(np.asarray(q, dtype=float))
         V, b = self.V(q), self.system.b
+        if self.terms is not None:
+            dc1, _dc2, dvb = _dcoeffs(self.rho, b, V)
+            return self.matrices(q), _affine_dq(self.terms, dc1, dvb)
         return _complex_step(self._build, q, *_flight_coeffs(self.rho, b, q, V), *_dcoeffs(self.rho, b, V))
 
     def identify(self, q_ref: float, w: np.ndarray):
@@ -121,8 +166,8 @@ class _ClosedLoopSweep(_Sweep):
             infos.append(BranchInfo(j, kind, None, None, complex(w[col[j]]), float(abs(p)), bool(p.imag >= 0)))
         origin = None
         if self.rho is not None:
-            z = np.zeros(1)
-            w0 = np.linalg.eigvals(self._build(z, z, np.full(1, 0.5 * self.rho * self.system.b ** 2), z))[0]
+            # V = 0: q = c1 = V/b = 0.
+            w0 = self._with_fixed(np.linalg.eigvals(self.matrices(np.zeros(1)))[0])
             origin = w0[_assign_roots(w[None], w0[None])[0]]
         return infos, col, origin
 
@@ -132,26 +177,38 @@ class _ClosedLoopBatch(_Batch):
     """Closed-loop matrices of many structural variations (and their laws), for :func:`flutter_sweep`'s core.
 
     Branch columns are those of the open-loop batch (structural pairs by
-    mode, then lags) followed by the actuator and controller poles.
+    mode, then lags) followed by the actuator and controller poles that
+    move: ``ctx`` is the loop without the actuator states the laws cannot
+    excite (:func:`~.loop._reduce_actuators`, the same for every variation),
+    whose roots never cross.  Matched flight with no actuator feed-through
+    assembles the matrices of a batch's every grid point from affine terms
+    (:func:`~.loop._affine_terms`, computed on the first :meth:`grid`).
     """
 
     aero: tuple = ()
     ctx: dict = field(default_factory=dict)
     Mx: np.ndarray | None = None  # (N_var, n, n_x) inertial coupling of the input columns (Eq. 11)
     law: tuple = ()  # (A_c, B_c, C_c, D_c), each (N_var, ...)
-    poles: np.ndarray | None = None  # (N_var, n_act + n_k) open-loop actuator and controller poles
+    poles: np.ndarray | None = None  # (N_var, n_act + n_k) open-loop poles of the actuators that move, controller
+    terms: np.ndarray | None = None  # (N_var, 4, N, N) affine terms, or None
 
     @property
     def N(self) -> int:
         return 2 * self.n + self.R.size + self.poles.shape[1]
 
     def _at(self, sel, q, c1, c2, vb):
+        if self.terms is not None:
+            return _affine_matrix(self.terms[sel], q, c1, vb)
         law = tuple(x[sel] for x in self.law)
         return _closed_matrix(self.aero, self.ctx, law, self.GM[sel], self.GB[sel], self.GK[sel], self.Mx[sel],
                               q, c1, c2, vb)
 
     def grid(self, q):
         q = np.asarray(q, dtype=float)
+        if self.terms is None and self.rho is not None and q.size > 1:
+            # Every variation at every point: the affine terms pay for themselves.
+            self.terms = _affine_terms(self.aero, self.ctx, self.law, self.GM, self.GB, self.GK, self.Mx,
+                                       0.5 * self.rho * self.b ** 2)
         return self._at((slice(None), None), q, *self._coeffs(q))
 
     def pairs(self, var, q):
@@ -160,6 +217,9 @@ class _ClosedLoopBatch(_Batch):
 
     def pairs_d(self, var, q):
         q = np.asarray(q, dtype=float)
+        if self.terms is not None:
+            dc1, _dc2, dvb = _dcoeffs(self.rho, self.b, self.V(q))
+            return self.pairs(var, q), _affine_dq(self.terms[var], dc1, dvb)
 
         def build(q_, c1, c2, vb):
             return self._at(var, q_, c1, c2, vb)
@@ -169,7 +229,8 @@ class _ClosedLoopBatch(_Batch):
     def subset(self, sl) -> "_ClosedLoopBatch":
         return _ClosedLoopBatch(self.GM[sl], self.GB[sl], self.GK[sl], self.A0s, self.A1s, self.A2s, self.D, self.Es,
                                 self.R, self.b, self.V_fixed, self.rho, aero=self.aero, ctx=self.ctx, Mx=self.Mx[sl],
-                                law=tuple(x[sl] for x in self.law), poles=self.poles[sl])
+                                law=tuple(x[sl] for x in self.law), poles=self.poles[sl],
+                                terms=None if self.terms is None else self.terms[sl])
 
     def identify(self, q_ref: float) -> np.ndarray:
         ref = np.concatenate([_identify_batch(self, q_ref)[0], self.poles], axis=1)
@@ -247,7 +308,8 @@ def closed_loop_flutter(system, actuators, sensors, law, q_range=None, *, V_rang
     """
     ctx, law = _setup_loop(system, actuators, sensors, law, M_cb)
     base = _sweep_from_args(system, condition, V, rho)
-    sweep = _ClosedLoopSweep(system, base.V_fixed, base.rho, ctx=ctx, law=law)
+    red, fixed = _reduce_actuators(ctx, _command_groups(ctx["acts"], _law_arrays(law)))
+    sweep = _ClosedLoopSweep(system, base.V_fixed, base.rho, ctx=ctx, law=law, red=red, fixed=fixed)
     q_lo, q_hi = _q_bounds(sweep, q_range, V_range)
     max_points = 20 * int(n_points) if max_points is None else max_points
     _check_counts(n_points, max_points, q_rtol)
@@ -338,10 +400,32 @@ def closed_loop_flutter_sweep(GM, GB, GK, A0, A1, A2, D, E, R, b, actuators, sen
     law_arrays = tuple(np.stack([getattr(lw, f) for lw in laws]) for f in ("A_c", "B_c", "C_c", "D_c"))
     Mx = np.zeros((nv, n, aero[0].shape[1] - n))
     Mx[:, :, :n_c] = Mc
-    poles = np.stack([_extra_poles(ctx, lw)[0] for lw in laws]) if laws[0].n_states else \
-        np.broadcast_to(_extra_poles(ctx, laws[0])[0], (nv, ctx["act"][0].shape[0]))
-    cb = _ClosedLoopBatch(bt.GM, bt.GB, bt.GK, bt.A0s, bt.A1s, bt.A2s, bt.D, bt.Es, bt.R, bt.b, bt.V_fixed, bt.rho,
-                          aero=aero, ctx=ctx, Mx=Mx, law=law_arrays, poles=poles)
-    q_lo, q_hi = _q_bounds(cb, q_range, V_range)
+    q_lo, q_hi = _q_bounds(bt, q_range, V_range)
     _check_counts(n_points, None, q_rtol)
-    return _sweep_parallel(cb, q_lo, q_hi, _k_range(k_range), int(n_points), float(q_rtol), workers)
+    # Variations whose laws excite the same actuator states share one reduced loop; each group is swept on
+    # its own, so a variation's answer depends on its own law alone.
+    sigs, which = np.unique(_command_groups(ctx["acts"], law_arrays), axis=0, return_inverse=True)
+    which = which.reshape(-1)
+    parts = []
+    for g, groups in enumerate(sigs):
+        sel = np.flatnonzero(which == g)
+        red, _ = _reduce_actuators(ctx, tuple(int(x) for x in groups))
+        arrays = tuple(x[sel] for x in law_arrays)
+        poles = np.stack([_extra_poles(red, laws[i])[0] for i in sel]) if laws[0].n_states else \
+            np.broadcast_to(_extra_poles(red, laws[0])[0], (sel.size, red["act"][0].shape[0]))
+        cb = _ClosedLoopBatch(bt.GM[sel], bt.GB[sel], bt.GK[sel], bt.A0s, bt.A1s, bt.A2s, bt.D, bt.Es, bt.R, bt.b,
+                              bt.V_fixed, bt.rho, aero=aero, ctx=red, Mx=Mx[sel], law=arrays, poles=poles)
+        parts.append((sel, _sweep_parallel(cb, q_lo, q_hi, _k_range(k_range), int(n_points), float(q_rtol), workers)))
+    if len(parts) == 1:
+        return parts[0][1]
+    res = parts[0][1]
+    out = {}
+    for f in dataclasses.fields(res):
+        v = getattr(res, f.name)
+        if f.name in ("q", "q_rtol"):
+            out[f.name] = v
+            continue
+        out[f.name] = np.empty(nv, np.asarray(v).dtype)
+        for sel, r in parts:
+            out[f.name][sel] = getattr(r, f.name)
+    return FlutterSweepResult(**out)

@@ -109,6 +109,66 @@ def _setup_loop(system, actuators, sensors, law, M_cb):
     return ctx, _check_law(law, ctx["n_c"], ctx["C_s"].shape[0])
 
 
+def _command_groups(acts, law) -> np.ndarray:
+    """Per actuator, the actuator whose state stands for it in the reduced loop (-1: never commanded).
+
+    ``law`` is ``(A_c, B_c, C_c, D_c)``, with any leading stack axes (one
+    answer per law, shape ``(..., n_c)``).  Actuator ``i`` follows the first
+    ``j < i`` that stands for itself, has the same dynamics (``A``, ``B``)
+    and gets the same command row ``[D_c, C_c]`` (bitwise): the difference
+    of their states is then uncontrollable, ``d' = A d``.  An actuator whose
+    row is zero is never commanded (``delta_c,i = 0``, even through a
+    feed-through loop), so its whole state evolves on its own.
+    """
+    _Ac, _Bc, Cc, Dc = law
+    rows = np.concatenate([np.asarray(Dc, dtype=float), np.asarray(Cc, dtype=float)], axis=-1)
+    out = np.where(rows.any(axis=-1), np.arange(len(acts)), -1)
+    for i, a in enumerate(acts):
+        for j in range(i - 1, -1, -1):  # the first such j wins
+            if np.array_equal(acts[j].A, a.A) and np.array_equal(acts[j].B, a.B):
+                same = (out[..., j] == j) & (out[..., i] >= 0) & np.all(rows[..., j, :] == rows[..., i, :], axis=-1)
+                out[..., i] = np.where(same, j, out[..., i])
+    return out
+
+
+def _reduce_actuators(ctx, groups):
+    """The loop without the actuator states the law cannot excite: ``(reduced ctx, stationary roots)``.
+
+    ``groups`` as :func:`_command_groups` (one law); the reduced ``acts``
+    are the actuators that stand for themselves.  In the coordinates ``[x_p,
+    x_rep, d, x_c]`` (``d`` the states of the never-commanded actuators and
+    the differences ``x_i - x_rep`` of the followers) the closed-loop matrix
+    is block upper triangular with ``d' = A d`` at every ``q``, so its
+    eigenvalues are those of the matrix with ``d = 0`` (each follower's
+    outputs read from its representative's state, the others' from none) and
+    the poles of the ``d`` actuators, which never move.  Exact: the reduced
+    matrix is assembled from the same arrays, nothing is rounded.
+    """
+    acts = ctx["acts"]
+    A_a, B_a, C_a, D_a = ctx["act"]
+    n_c = ctx["n_c"]
+    off = np.concatenate([[0], np.cumsum([a.order for a in acts])]).astype(int)
+    reps = [i for i, g in enumerate(groups) if g == i]
+    pos = dict(zip(reps, np.concatenate([[0], np.cumsum([acts[k].order for k in reps])]).astype(int)))
+    P = sum(acts[k].order for k in reps)
+    A = np.zeros((P, P))
+    B = np.zeros((P, n_c))
+    C = np.zeros((C_a.shape[0], P))
+    for k in reps:
+        r, s = slice(pos[k], pos[k] + acts[k].order), slice(off[k], off[k + 1])
+        A[r, r] = A_a[s, s]
+        B[r, k] = B_a[s, k]
+    fixed = []
+    for i, g in enumerate(groups):
+        s = slice(off[i], off[i + 1])
+        if g >= 0:
+            C[:, pos[g]:pos[g] + acts[i].order] += C_a[:, s]
+        if g != i:
+            fixed.append(np.linalg.eigvals(A_a[s, s]))
+    stationary = np.concatenate(fixed).astype(complex) if fixed else np.zeros(0, complex)
+    return dict(ctx, act=(A, B, C, D_a), acts=[acts[k] for k in reps]), stationary
+
+
 def _flight(q, V):
     """Validated flight conditions: ``q`` and ``V`` as 1-D arrays of one length, and whether ``q`` was a scalar."""
     q = _real_array(q, "q")
@@ -257,6 +317,36 @@ def _closed_matrix(aero, ctx, law, GM, GB, GK, Mx, q, c1, c2, vb):
     """Closed-loop system matrix of a stack of cases (shapes as :func:`_plant_stack`)."""
     A_p, B_u = _plant_stack(aero, GM, GB, GK, Mx, q, c1, c2, vb)
     return _close(*_open_loop_stack(ctx, A_p, B_u), ctx["n_c"], law, state_only=True)[0]
+
+
+def _affine_terms(aero, ctx, law, GM, GB, GK, Mx, c2):
+    """``K`` (``bs + (4, N, N)``) with ``A_cl = K_0 + q K_q + c1 K_c1 + vb K_vb`` at the fixed ``c2``, or None.
+
+    With ``M_bar = GM + c2 A2`` fixed (matched flight: ``c2 = rho b^2 / 2``)
+    and no actuator feed-through (``D_a = 0``: no algebraic loop, a constant
+    command input), every block of :func:`_closed_matrix` is affine in ``q,
+    c1, vb``, so one complex evaluation per coefficient, ``A(i e_k) = K_0 + i
+    K_k``, gives each term to round-off (no difference is taken).  Shapes of
+    ``GM, GB, GK, Mx`` and of the law's arrays as :func:`_closed_matrix`.
+    """
+    if np.any(ctx["act"][3]):
+        return None
+    unit = 1j * np.eye(3)
+    ex = lambda x: np.asarray(x)[..., None, :, :]  # noqa: E731
+    Z = _closed_matrix(aero, ctx, tuple(ex(x) for x in law), ex(GM), ex(GB), ex(GK), ex(Mx),
+                       unit[0], unit[1], np.full(3, float(c2)), unit[2])
+    return np.concatenate([Z[..., :1, :, :].real, Z.imag], axis=-3)
+
+
+def _affine_matrix(K, q, c1, vb, c0=1.0):
+    """``c0 K_0 + q K_q + c1 K_c1 + vb K_vb`` (:func:`_affine_terms`), coefficients of shape ``bs``."""
+    e = lambda x: np.asarray(x)[..., None, None]  # noqa: E731
+    return e(c0) * K[..., 0, :, :] + e(q) * K[..., 1, :, :] + e(c1) * K[..., 2, :, :] + e(vb) * K[..., 3, :, :]
+
+
+def _affine_dq(K, dc1, dvb):
+    """``dA_cl/dq = K_q + c1' K_c1 + vb' K_vb`` along a sweep (``c1' = dc1/dq``, ``vb' = d(V/b)/dq``)."""
+    return _affine_matrix(K, 1.0, dc1, dvb, c0=0.0)
 
 
 def open_loop_system(system, q, V, actuators, sensors, *, M_cb=None):
