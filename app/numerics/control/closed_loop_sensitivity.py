@@ -50,9 +50,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..sensitivity import Aero, _null_vectors, relative_errors
+from ..stability.crossing import _root_at
 from ..stability.path import _dcoeffs, _flight_coeffs
 from .blocks import _law_arrays
-from ..stability.crossing import _root_at
 from .loop import _aero_parts, _closed_matrix, _command_groups, _reduce_actuators, _setup_loop
 
 __all__ = ["ClosedLoopPerturbation", "closed_loop_flutter_error", "closed_loop_perturbation"]
