@@ -8,7 +8,7 @@ in matched sea-level flight (the sweep job of ``bench_stability.py``, without
 the HTTP and database layers).  One BLAS thread, one sweep thread.  Each row
 gives the time per variation and its ratio to one :func:`numpy.linalg.eigvals`
 of a 36 x 36 Eq. 14 matrix of the same model, measured in the same run (the
-"eigvals-equivalents" per variation).  ``tracked`` is today's per-variation
+"eigvals-equivalents" per variation).  ``tracked`` is the per-variation
 tracked locus for every variation; ``continued`` tracks anchors only and
 continues the deciding crossings between them (the default); the last
 columns compare the two answers.

@@ -1,4 +1,4 @@
-"""Flutter sweeps continued along the sweep against the per-variation search and today's tracked sweep.
+"""Flutter sweeps continued along the sweep against the per-variation search and the sweep tracked at every variation.
 
 The per-variation :func:`flutter_search` (25-point tracked locus, every crossing located) is the
 independent reference; tolerances: crossing ``q`` and frequency within ``2 q_rtol`` relative
