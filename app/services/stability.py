@@ -38,7 +38,7 @@ from app.services.queries import (
 
 if TYPE_CHECKING:
     from app.numerics.control.blocks import ControlLaw
-    from app.numerics.stability import Crossing, FlutterResult
+    from app.numerics.stability import Crossing, FlutterResult, RootLocus
     from app.numerics.statespace import AeroelasticSystem
     from app.schemas.models import LawSpec, SensorSpec
 
@@ -226,9 +226,18 @@ def flutter(ctx: Context, tenant_id: str, model_id: str, body: FlutterQuery) -> 
     return out
 
 
-def root_locus(ctx: Context, tenant_id: str, model_id: str, body: RootLocusQuery) -> dict[str, Any] | bytes:
+def returned_locus(entry: CachedModel, body: RootLocusQuery, vals: np.ndarray) -> RootLocus:
+    """The tracked locus a root-locus answer or plot shows: the finer ``_N_POINTS_LOCUS`` grid
+    unless the flight sets ``n_points`` (the crossing searches start coarser; both locate
+    crossings to ``q_rtol``)."""
     from app.numerics.stability import root_locus as rl
 
+    if body.loop == "closed":
+        return _solve_flutter(entry, body, vals, n_points=_N_POINTS_LOCUS).root_locus
+    return rl(_system(entry, vals, body.damping), **_flight_kwargs(body.flight, _N_POINTS_LOCUS))
+
+
+def root_locus(ctx: Context, tenant_id: str, model_id: str, body: RootLocusQuery) -> dict[str, Any] | bytes:
     entry = load_reduced(ctx, tenant_id, model_id)
     _need_aero(entry)
     if body.method != "state_space":
@@ -239,10 +248,7 @@ def root_locus(ctx: Context, tenant_id: str, model_id: str, body: RootLocusQuery
 
         return draw_locus(ctx, tenant_id, model_id, entry, body, vals, (body.plot,))[body.plot]
     try:
-        if body.loop == "closed":
-            locus = _solve_flutter(entry, body, vals, n_points=_N_POINTS_LOCUS).root_locus
-        else:
-            locus = rl(_system(entry, vals, body.damping), **_flight_kwargs(body.flight))
+        locus = returned_locus(entry, body, vals)
     except (ValueError, ArithmeticError) as exc:
         raise invalid_numerics(exc, "flight") from None
     idx = [i for i, br in enumerate(locus.branches)

@@ -20,8 +20,7 @@ from app.schemas.stability import Flight, RootLocusQuery
 from app.services.cache import LRUCache
 from app.services.context import Context
 from app.services.queries import CachedModel, load_reduced, values_matrix
-from app.numerics.stability.search import _N_POINTS_LOCUS
-from app.services.stability import _matrices, _need_aero, _solve_flutter, crossing_out
+from app.services.stability import _matrices, _need_aero, _solve_flutter, crossing_out, returned_locus
 from app.services.units import model_units  # noqa: F401  (plots label their axes with them)
 
 def divergence_branch(entry: CachedModel, vals: np.ndarray, damping: str, q_D: float,
@@ -105,8 +104,9 @@ def draw_locus(ctx: Context, tenant_id: str, model_id: str, entry: CachedModel, 
 
     units = model_units(ctx, tenant_id, model_id, entry)
     q_u, v_u = units.get("dynamic_pressure", ""), units.get("velocity", "")
-    res = _solve_flutter(entry, body, vals, n_points=_N_POINTS_LOCUS)
-    locus = res.root_locus
+    # The crossings marked are the flutter query's own; the branches drawn come from the finer grid.
+    res = _solve_flutter(entry, body, vals)
+    locus = res.root_locus if body.flight.n_points is not None else returned_locus(entry, body, vals)
     crossings = [crossing_out(c) for c in res.crossings]
     if body.loop == "open":
         name_divergence(entry, vals, body.damping, crossings)
