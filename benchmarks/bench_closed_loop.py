@@ -20,7 +20,7 @@ import time
 import httpx
 import numpy as np
 
-from _server import deployment, server, table  # noqa: I001
+from _server import deployment, eigvals_ms, model_state_matrix, server, table  # noqa: I001
 
 FLIGHT = {"condition": "matched", "density": 1.225, "V_range": [1.0, 110.0]}
 
@@ -64,6 +64,7 @@ def main() -> None:
         model, _, _ = create_model(ctx, tid, ModelCreate.model_validate(defn))
         assert run_once(ctx) == "succeeded"
         mid = model.id
+        t_eig = eigvals_ms(model_state_matrix(ctx, tid, mid, FLIGHT))
         rows = []
         with server(env) as base, httpx.Client(base_url=base, headers={"X-API-Key": key}, timeout=3600) as c:
             url = f"/v1/models/{mid}/flutter"
@@ -79,7 +80,8 @@ def main() -> None:
                 q = np.quantile(lat, [0.5, 0.99]) * 1e3
                 p50[loop] = q[0]
                 ratio = "" if loop == "open" else f"{p50['closed'] / p50['open']:.2f}"
-                rows.append([f"flutter ({loop} loop)", args.requests, f"{q[0]:.1f}", f"{q[1]:.1f}", ratio])
+                rows.append([f"flutter ({loop} loop)", args.requests, f"{q[0]:.1f}", f"{q[1]:.1f}", ratio,
+                             f"{q[0] / t_eig:.0f}"])
             grid = (wing.k_theta * np.geomspace(0.03, 21.0, args.sweep)).tolist()
             job = {}
             for loop in ("open", "closed"):
@@ -90,9 +92,10 @@ def main() -> None:
                 job[loop] = time.perf_counter() - t
                 ratio = "" if loop == "open" else f"{job['closed'] / job['open']:.2f}"
                 rows.append([f"{loop}-loop sweep of {args.sweep} variations (job)", 1, f"{job[loop] * 1e3:.0f}", "",
-                             ratio])
-    print(table("Closed-loop queries over HTTP (example wing: 14 modes + 8 MS lags + 4 x 3rd-order actuators)",
-                ["query", "n", "p50 ms", "p99 ms", "closed / open"], rows))
+                             ratio, f"{job[loop] * 1e3 / args.sweep / t_eig:.1f}"])
+    print(table("Closed-loop queries over HTTP (example wing: 14 modes + 8 MS lags + 4 x 3rd-order actuators; "
+                f"one eigvals of the open loop's 36-state Eq. 14 matrix = {t_eig:.3f} ms)",
+                ["query", "n", "p50 ms", "p99 ms", "closed / open", "eigvals-equivalents (sweep: per variation)"], rows))
 
 
 if __name__ == "__main__":
