@@ -22,7 +22,7 @@ import time
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from _server import table  # noqa: I001
+from _server import eigvals_ms, table  # noqa: I001
 
 
 def main() -> None:
@@ -56,9 +56,7 @@ def main() -> None:
                 ts.append(time.perf_counter() - t)
             return min(ts), out
 
-        A_stack = np.broadcast_to(A, (200,) + A.shape).copy()
-        t_eig = min(best(lambda: np.linalg.eigvals(A_stack), 5)[0],
-                    best(lambda: [np.linalg.eigvals(A) for _ in range(200)], 3)[0]) / 200
+        t_eig = eigvals_ms(A) / 1e3
         rows = []
         res = {}
         for label, cont in (("tracked (every variation)", False), ("continued (default)", True)):
