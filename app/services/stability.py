@@ -162,8 +162,9 @@ def _sweep_laws(entry: CachedModel, spec: LawSpec | None, vals: np.ndarray) -> C
 
 
 def _solve_flutter(entry: CachedModel, body: FlutterQuery, vals: np.ndarray,
-                   keep: dict | None = None, n_points: int | None = None) -> FlutterResult:
-    """Crossings (and the tracked locus) of one case; ``n_points`` as in :func:`_flight_kwargs`."""
+                   keep: dict | None = None, n_points: int | None = None, exact_branches: bool = False) -> FlutterResult:
+    """Crossings (and the tracked locus) of one case; ``n_points`` as in :func:`_flight_kwargs`;
+    ``exact_branches`` for a locus that is shown (see :func:`app.numerics.stability.find_crossings`)."""
     from app.numerics.control import closed_loop_flutter
     from app.numerics.stability import flutter_search, pk_flutter
 
@@ -179,8 +180,8 @@ def _solve_flutter(entry: CachedModel, body: FlutterQuery, vals: np.ndarray,
         if body.loop == "closed":
             law = _law(entry, body.law, vals[0])
             return closed_loop_flutter(system, entry.control.actuators, entry.C_s, law, q_rtol=body.q_rtol,
-                                       M_cb=entry.control_mass(vals[0]), **kw)
-        return flutter_search(system, q_rtol=body.q_rtol, **kw)
+                                       M_cb=entry.control_mass(vals[0]), exact_branches=exact_branches, **kw)
+        return flutter_search(system, q_rtol=body.q_rtol, exact_branches=exact_branches, **kw)
     except (ValueError, ArithmeticError) as exc:
         raise invalid_numerics(exc, "flight") from None
 
@@ -233,7 +234,7 @@ def returned_locus(entry: CachedModel, body: RootLocusQuery, vals: np.ndarray) -
     from app.numerics.stability import root_locus as rl
 
     if body.loop == "closed":
-        return _solve_flutter(entry, body, vals, n_points=_N_POINTS_LOCUS).root_locus
+        return _solve_flutter(entry, body, vals, n_points=_N_POINTS_LOCUS, exact_branches=True).root_locus
     return rl(_system(entry, vals, body.damping), **_flight_kwargs(body.flight, _N_POINTS_LOCUS))
 
 

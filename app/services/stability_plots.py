@@ -104,9 +104,10 @@ def draw_locus(ctx: Context, tenant_id: str, model_id: str, entry: CachedModel, 
 
     units = model_units(ctx, tenant_id, model_id, entry)
     q_u, v_u = units.get("dynamic_pressure", ""), units.get("velocity", "")
-    # The crossings marked are the flutter query's own; the branches drawn come from the finer grid.
+    # The crossings marked are the flutter query's own; the branches drawn are tracked through every
+    # step, on the finer grid unless the flight sets one.
     res = _solve_flutter(entry, body, vals)
-    locus = res.root_locus if body.flight.n_points is not None else returned_locus(entry, body, vals)
+    locus = returned_locus(entry, body, vals)
     crossings = [crossing_out(c) for c in res.crossings]
     if body.loop == "open":
         name_divergence(entry, vals, body.damping, crossings)

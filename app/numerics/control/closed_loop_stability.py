@@ -247,7 +247,7 @@ class _ClosedLoopBatch(_Batch):
 def closed_loop_flutter(system, actuators, sensors, law, q_range=None, *, V_range=None,
                         condition: str = "nonmatched", V=None, rho=None, M_cb=None,
                         n_points: int = _N_POINTS, max_points: int | None = None,
-                        q_rtol: float = 1e-8) -> FlutterResult:
+                        q_rtol: float = 1e-8, exact_branches: bool = False) -> FlutterResult:
     """Closed-loop flutter and divergence: every crossing of the imaginary axis.
 
     The open-loop search of :func:`app.numerics.stability.flutter_search` on
@@ -278,6 +278,10 @@ def closed_loop_flutter(system, actuators, sensors, law, q_range=None, *, V_rang
         Cap on the refined grid (default ``20 n_points``).
     q_rtol : float, optional
         Relative tolerance on the crossing dynamic pressure.
+    exact_branches : bool, optional
+        As in :func:`app.numerics.stability.find_crossings`: resolve every
+        step of the returned locus (it is drawn or returned), not only those
+        that can decide a crossing.
 
     Returns
     -------
@@ -313,7 +317,7 @@ def closed_loop_flutter(system, actuators, sensors, law, q_range=None, *, V_rang
     q_lo, q_hi = _q_bounds(sweep, q_range, V_range)
     max_points = 20 * int(n_points) if max_points is None else max_points
     _check_counts(n_points, max_points, q_rtol)
-    locus, W, idx = _locus(sweep, q_lo, q_hi, int(n_points), int(max_points))
+    locus, W, idx = _locus(sweep, q_lo, q_hi, int(n_points), int(max_points), exact=bool(exact_branches))
     valid, spurious = _crossings_on_locus(sweep, locus, W, idx, q_lo, q_hi, float(q_rtol))
     return FlutterResult(crossings=valid, spurious=spurious, root_locus=locus)
 

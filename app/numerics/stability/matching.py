@@ -81,7 +81,10 @@ def _step_match(wa, wb, pred, sep_a, sep_b, rep_a, rep_b):
     roots are matched in their order along the axis (and trusted) where both
     ends have equally many and no complex root is matched to a real one.
     ``sep_a, rep_a`` and ``sep_b, rep_b`` are :func:`_spacing` of ``wa`` and
-    ``wb`` (root spacing, and which rows hold repeated roots).
+    ``wb`` (root spacing, and which rows hold repeated roots).  The per-root
+    detail is ``(r_row, st, alt_arg, r)``: the prediction ratio against the
+    best competing root, the displacement ratio, that root's column, and the
+    ratio against root or branch (0 where the match is certain).
     """
     E, N = wa.shape
     ee = np.arange(E)[:, None]
@@ -149,7 +152,7 @@ def _step_match(wa, wb, pred, sep_a, sep_b, rep_a, rep_b):
     # Per-root detail for the pair resolution: row ratio, displacement ratio, second-best root.
     with np.errstate(divide="ignore", invalid="ignore"):
         r_row = np.where(sure, 0.0, np.where(alt_row > 0.0, best / alt_row, np.inf))
-    return p, ratio, step, sign, perm, (r_row, st, alt_arg)
+    return p, ratio, step, sign, perm, (r_row, st, alt_arg, r)
 
 
 def _match_repeated(wa, wb, pred, D, tol):
@@ -218,7 +221,7 @@ def _lagrange_rows(Tn: np.ndarray, Yn: np.ndarray, tt: np.ndarray) -> np.ndarray
     return out
 
 
-def _resolve_pairs(Y, T, nh, wb, tb, p, r_row, st, alt_col):
+def _resolve_pairs(Y, T, nh, wb, tb, p, r_row, st, alt_col, _r=None):
     """Assign close pairs of roots across a step from their symmetric functions, without new eigenvalues.
 
     Near a close approach (a branch point of ``lambda(q)`` just off the real
@@ -326,6 +329,87 @@ def _resolve_pairs(Y, T, nh, wb, tb, p, r_row, st, alt_col):
         ok[A[~good]] = False
     ok &= np.all(np.sort(newp, axis=1) == cols[None, :], axis=1)
     return np.where(ok[:, None], newp, p), ok
+
+
+def _deep_stable(wa, wb, pred, p, sign, r, st):
+    """Unclear steps whose doubt lies only among roots far in the stable half-plane, ``E`` rows.
+
+    A crossing needs a branch at or right of the imaginary axis.  The roots
+    that make the step unclear (:func:`_unclear`: prediction ratio above the
+    threshold, or not sharp while moving by more than half the local
+    spacing, or a root shared) and the roots they compete for fall into
+    groups that share no root.  In a group whose roots, their
+    predictions and every root it could be given keep real parts left of
+    ``-d``, ``d`` being the largest displacement any assignment within it
+    implies, no choice makes a real part change sign at either end, nor
+    would a branch reach the axis within the step without moving twice its
+    chord away: the group is settled by its optimal assignment.  A step is
+    settled when every group in doubt is; ``r, st`` are the per-root detail
+    of :func:`_step_match`, ``sign`` its sign flags.
+    Returns per row ``ok``, the assignment (E, N), and per root the label
+    (1, 2, ...) of its settled group, 0 outside them (E, N): within a group
+    the step leaves the branch identities uncertain (:func:`~.tracking._locus`
+    re-tracks the locus where such a group mixes names on a branch that
+    nears the axis).
+    """
+    E, N = wa.shape
+    ok = np.zeros(E, bool)
+    newp = p.copy()
+    doubt = np.zeros((E, N), int)
+    ar = np.arange(N)
+    for e in range(E):
+        pe = p[e]
+        D = np.abs(pred[e][:, None] - wb[e][None, :])
+        Dx = D.copy()
+        Dx[ar, pe] = np.inf
+        thr = _AMBIGUOUS_SIGN if sign[e] else _AMBIGUOUS
+        shared = np.bincount(pe, minlength=N)[pe] > 1
+        # The roots that make the step unclear (see _unclear).
+        bad = shared | (r[e] > thr) | ((r[e] > _CLOSE) & (st[e] > _STEP))
+        if not bad.any():
+            continue
+        # Groups: union-find over rows 0..N-1 and columns N..2N-1.
+        parent = np.arange(2 * N)
+
+        def find(x):
+            while parent[x] != x:
+                parent[x] = parent[parent[x]]
+                x = parent[x]
+            return x
+
+        def join(x, y):
+            rx, ry = find(x), find(y)
+            if rx != ry:
+                parent[rx] = ry
+
+        for i in range(N):
+            join(i, N + pe[i])
+        for i in np.flatnonzero(bad):
+            join(i, N + Dx[i].argmin())
+            join(i, int(Dx[:, pe[i]].argmin()))
+        root = np.array([find(x) for x in range(2 * N)])
+        pr = pe.copy()
+        settled = np.zeros(N, int)
+        for g in np.unique(root[:N][bad]):
+            rows, cols = np.flatnonzero(root[:N] == g), np.flatnonzero(root[N:] == g)
+            if rows.size != cols.size:
+                continue
+            a, c = linear_sum_assignment(D[np.ix_(rows, cols)])
+            pg = cols[c]
+            d = max(np.abs(wb[e, pg] - wa[e, rows[a]]).max(), np.abs(pred[e, rows] - wa[e, rows]).max(),
+                    np.abs(wb[e, cols][None, :] - wa[e, rows][:, None]).min(axis=1).max())
+            right = max(wa[e, rows].real.max(), pred[e, rows].real.max(), wb[e, cols].real.max())
+            if d > 0.0 and right < -d:
+                pr[rows[a]] = pg
+                settled[rows] = settled.max() + 1
+        if not settled.any():
+            continue
+        left = settled == 0
+        clear = (np.all(np.sort(pr) == ar) and r[e][left].max(initial=0.0) <= thr
+                 and np.where(r[e] > _CLOSE, st[e], 0.0)[left].max(initial=0.0) <= _STEP)
+        if clear:
+            ok[e], newp[e], doubt[e] = True, pr, settled
+    return ok, newp, doubt
 
 
 def _unclear(ratio, step, sign, perm):

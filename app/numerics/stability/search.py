@@ -92,7 +92,8 @@ def root_locus(system: AeroelasticSystem, q_range=None, *, V_range=None, conditi
 
 def find_crossings(system: AeroelasticSystem, q_range=None, *, V_range=None, condition: str = "nonmatched",
                    V=None, rho=None, n_points: int = _N_POINTS, max_points: int | None = None,
-                   q_rtol: float = 1e-6) -> tuple[tuple[Crossing, ...], tuple[Crossing, ...], RootLocus]:
+                   q_rtol: float = 1e-6, exact_branches: bool = False,
+                   ) -> tuple[tuple[Crossing, ...], tuple[Crossing, ...], RootLocus]:
     """Every crossing of the imaginary axis in the range, ordered by ``q``.
 
     Each crossing is bracketed on the tracked branch and located by
@@ -105,6 +106,14 @@ def find_crossings(system: AeroelasticSystem, q_range=None, *, V_range=None, con
         As in :func:`root_locus`.
     q_rtol : float, optional
         Relative tolerance on the crossing dynamic pressure.
+    exact_branches : bool, optional
+        Resolve every step of the locus, as :func:`root_locus` does.  By
+        default a step whose doubt lies only among roots far in the stable
+        half-plane (real parts left of minus the largest displacement the
+        doubt allows) is settled without splitting: the crossings and their
+        branches are the same (a branch left uncertain that reaches the axis
+        makes the whole locus tracked again), but the returned locus may
+        swap the identities of heavily damped roots where they crowd.
 
     Returns
     -------
@@ -132,14 +141,14 @@ def find_crossings(system: AeroelasticSystem, q_range=None, *, V_range=None, con
     """
     sweep, q_lo, q_hi, max_points = _single_case(system, q_range, V_range, condition, V, rho, n_points, max_points,
                                                  q_rtol)
-    locus, W, idx = _locus(sweep, q_lo, q_hi, int(n_points), max_points)
+    locus, W, idx = _locus(sweep, q_lo, q_hi, int(n_points), max_points, exact=bool(exact_branches))
     valid, spurious = _crossings_on_locus(sweep, locus, W, idx, q_lo, q_hi, float(q_rtol))
     return valid, spurious, locus
 
 
 def flutter_search(system: AeroelasticSystem, q_range=None, *, V_range=None, condition: str = "nonmatched",
                    V=None, rho=None, n_points: int = _N_POINTS, max_points: int | None = None,
-                   q_rtol: float = 1e-6) -> FlutterResult:
+                   q_rtol: float = 1e-6, exact_branches: bool = False) -> FlutterResult:
     """Open-loop flutter and divergence search on Eq. 14 with variable ``q``.
 
     The validated entry point of the state-space search: tracks the root locus,
@@ -148,7 +157,7 @@ def flutter_search(system: AeroelasticSystem, q_range=None, *, V_range=None, con
 
     Parameters
     ----------
-    system, q_range, V_range, condition, V, rho, n_points, max_points, q_rtol :
+    system, q_range, V_range, condition, V, rho, n_points, max_points, q_rtol, exact_branches :
         As in :func:`find_crossings`.
 
     Returns
@@ -176,6 +185,6 @@ def flutter_search(system: AeroelasticSystem, q_range=None, *, V_range=None, con
     """
     crossings, spurious, locus = find_crossings(
         system, q_range, V_range=V_range, condition=condition, V=V, rho=rho,
-        n_points=n_points, max_points=max_points, q_rtol=q_rtol,
+        n_points=n_points, max_points=max_points, q_rtol=q_rtol, exact_branches=exact_branches,
     )
     return FlutterResult(crossings=crossings, spurious=spurious, root_locus=locus)

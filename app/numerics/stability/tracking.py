@@ -13,6 +13,7 @@ import numpy as np
 from .matching import (
     _COINCIDENT,
     _assign,
+    _deep_stable,
     _extrapolate,
     _resolve_pairs,
     _spacing,
@@ -84,11 +85,16 @@ class _Track:
     whose assignment is unclear is split, all such steps of a level at once
     (one stacked eigenvalue call).  With ``origin`` (matched conditions) a
     virtual first point at ``q = V = 0`` carries the lag roots at 0, so
-    the first step predicts them proportional to ``V``.
+    the first step predicts them proportional to ``V``.  With ``exact=False``
+    a step whose doubt lies only among roots far in the stable half-plane is
+    settled without splitting (:func:`~.matching._deep_stable`); ``loose``
+    labels, per step, the groups of roots among which it leaves the branch
+    identities uncertain (0: certain).
     """
 
-    def __init__(self, sweep, q, W, origin=None):
+    def __init__(self, sweep, q, W, origin=None, exact=True):
         self.sweep = sweep
+        self.exact = exact
         self.k0 = 0 if origin is None else 1
         if origin is not None:
             q = np.concatenate([[0.0], q])
@@ -106,6 +112,7 @@ class _Track:
         self.sign = np.zeros(ns, bool)
         self.perm = np.zeros(ns, bool)
         self.fixed = np.zeros(ns, bool)
+        self.loose = np.zeros((ns, N), int)
         # Nearest neighbours seed the history of the first pass (every step is then computed
         # from predictions; a wrong seed only costs a further pass).
         p0 = np.abs(W[:-1, :, None] - W[1:, None, :]).argmin(axis=2)
@@ -141,6 +148,14 @@ class _Track:
             pe, ok = _resolve_pairs(Y[e], T[e], nh[e], W[i[e] + 1], self.t[i[e] + 1], p[e], *(x[e] for x in det))
             e, pe = e[ok], pe[ok]
             p[e], ratio[e], step[e], perm[e] = pe, 0.0, 0.0, True
+        self.loose[i] = 0
+        if not self.exact:
+            u = np.flatnonzero(_unclear(ratio, step, sign, perm) & (nh >= 2))
+            if u.size:
+                ok, pu, doubt = _deep_stable(W[i[u]], W[i[u] + 1], pred[u], p[u], sign[u], det[3][u], det[1][u])
+                u = u[ok]
+                p[u], ratio[u], step[u], perm[u] = pu[ok], 0.0, 0.0, True
+                self.loose[i[u]] = doubt[ok]
         changed = np.any(p != P[i], axis=1) | (perm != self.perm[i])
         P[i], self.pred[i] = p, pred
         Pinv[i] = np.argsort(p, axis=1)
@@ -175,7 +190,7 @@ class _Track:
         sep_m, rep_m = _spacing(Wm)
         self.sep = np.insert(self.sep, pos, sep_m, axis=0)
         self.rep = np.insert(self.rep, pos, rep_m, axis=0)
-        for name in ("P", "Pinv", "pred", "ratio", "step", "sign", "perm", "fixed"):
+        for name in ("P", "Pinv", "pred", "ratio", "step", "sign", "perm", "fixed", "loose"):
             arr = getattr(self, name)
             setattr(self, name, np.insert(arr, pos, arr[steps], axis=0))
         self.perm[steps + np.arange(steps.size)] = False
@@ -184,15 +199,16 @@ class _Track:
         return np.concatenate([first, first + 1, first + 2, first + 3])
 
 
-def _track(sweep: "_Sweep", q_grid: np.ndarray, W: np.ndarray, max_points: int, origin=None):
+def _track(sweep: "_Sweep", q_grid: np.ndarray, W: np.ndarray, max_points: int, origin=None, exact=True):
     """Match the roots along ``q_grid`` (eigenvalues ``W``), splitting unclear steps.
 
-    Returns ``q, W, P, n_bad`` without the virtual origin: ``P[i]`` maps the
-    roots at ``q[i]`` to those at ``q[i + 1]``; ``n_bad`` counts steps still
-    unclear at the refinement limit (assigned optimally on the prediction
-    distance).
+    Returns ``q, W, P, n_bad, loose`` without the virtual origin: ``P[i]``
+    maps the roots at ``q[i]`` to those at ``q[i + 1]``; ``n_bad`` counts
+    steps still unclear at the refinement limit (assigned optimally on the
+    prediction distance); ``loose[i]`` labels the groups of roots at ``q[i]``
+    whose assignment was settled as far-stable (``exact=False``, see :class:`_Track`).
     """
-    tr = _Track(sweep, q_grid, W, origin)
+    tr = _Track(sweep, q_grid, W, origin, exact)
     span = float(q_grid[-1] - q_grid[0])
     dq_min = 1e-8 * span
     todo = np.arange(tr.P.shape[0])
@@ -209,11 +225,17 @@ def _track(sweep: "_Sweep", q_grid: np.ndarray, W: np.ndarray, max_points: int, 
         if not tr.perm[i]:
             tr.P[i] = _assign(tr.W[i + 1], tr.pred[i])
     k0 = tr.k0
-    return tr.q[k0:], tr.W[k0:], tr.P[k0:], int(bad.size)
+    return tr.q[k0:], tr.W[k0:], tr.P[k0:], int(bad.size), tr.loose[k0:]
 
 
-def _locus(sweep: "_Sweep", q_lo: float, q_hi: float, n_points: int, max_points: int):
-    """Tracked locus from the reference point to ``q_hi`` plus the raw eigenvalues and branch columns."""
+def _locus(sweep: "_Sweep", q_lo: float, q_hi: float, n_points: int, max_points: int, exact: bool = True):
+    """Tracked locus from the reference point to ``q_hi`` plus the raw eigenvalues and branch columns.
+
+    ``exact=False`` (a crossing search): doubt among roots far in the stable half-plane is settled
+    without splitting (:class:`_Track`).  Every crossing is found either way; where a branch whose
+    identity such a step left uncertain reaches the axis (its crossing is named after it), the
+    locus is tracked again with every step resolved.
+    """
     grid = _search_grid(sweep, q_lo, q_hi, n_points)
     W = sweep.eigvals(grid)
     infos, order, origin = sweep.identify(float(grid[0]), W[0])
@@ -226,11 +248,12 @@ def _locus(sweep: "_Sweep", q_lo: float, q_hi: float, n_points: int, max_points:
         W = np.concatenate([W[:1, keep], _without(W[1:], np.broadcast_to(drop, (W.shape[0] - 1, drop.size)))])
         origin = None if origin is None else origin[keep]
         sweep = _Deflated(sweep, drop)
-    q, W, P, n_bad = _track(sweep, grid, W, max_points, origin)
-    ridx = np.empty((q.size, keep.size), dtype=int)
-    ridx[0] = np.arange(keep.size)
-    for i in range(P.shape[0]):
-        ridx[i + 1] = P[i][ridx[i]]
+    W_grid = W
+    q, W, P, n_bad, loose = _track(sweep, grid, W_grid, max_points, origin, exact)
+    ridx = _columns(P, keep.size)
+    if not exact and loose.any() and _mixed_names(W, ridx, loose, infos, order, keep):
+        q, W, P, n_bad, _ = _track(sweep, grid, W_grid, max_points, origin, True)
+        ridx = _columns(P, keep.size)
     pos = np.full(N, -1)
     pos[keep] = np.arange(keep.size)
     roots = np.empty((q.size, N), complex)
@@ -239,6 +262,37 @@ def _locus(sweep: "_Sweep", q_lo: float, q_hi: float, n_points: int, max_points:
     locus = RootLocus(q=q, V=sweep.V(q), roots=roots, branches=tuple(infos), b=sweep.system.b,
                       rho=sweep.rho, unresolved_steps=n_bad)
     return locus, roots, np.broadcast_to(np.arange(N), roots.shape)
+
+
+def _mixed_names(W, ridx, loose, infos, order, keep) -> bool:
+    """Whether a tracked branch that reaches the axis passed a far-stable group (``loose``, see
+    :func:`_track`) holding a branch of another name (kind, mode, ``q = 0`` frequency): its
+    crossing would then be named after a guess.  Repeated roots (Roger's lag roots, one per mode)
+    share a name, so settling among them is no guess."""
+    pos = np.full(len(order), -1)
+    pos[keep] = np.arange(keep.size)
+    name = [None] * keep.size
+    for j, c in enumerate(order):
+        if pos[c] >= 0:
+            br = infos[j]
+            name[pos[c]] = (br.kind, br.mode, float(np.float32(br.omega0)))
+    lab = np.take_along_axis(loose, ridx[:-1], axis=1)  # group of each branch at each step
+    fl = 1e-9 * np.maximum(np.abs(W).max(axis=1), 1e-300)
+    near = np.any(np.take_along_axis(W, ridx, axis=1).real >= -fl[:, None], axis=0)
+    for c in np.flatnonzero(near & np.any(lab > 0, axis=0)):
+        for i in np.flatnonzero(lab[:, c]):
+            if any(name[k] != name[c] for k in np.flatnonzero(lab[i] == lab[i, c])):
+                return True
+    return False
+
+
+def _columns(P: np.ndarray, N: int) -> np.ndarray:
+    """Column of each branch at every point, shape (n_q, N), from the step assignments ``P`` (n_q - 1, N)."""
+    ridx = np.empty((P.shape[0] + 1, N), dtype=int)
+    ridx[0] = np.arange(N)
+    for i in range(P.shape[0]):
+        ridx[i + 1] = P[i][ridx[i]]
+    return ridx
 
 
 def _chain(bt: _Batch, var, H, T, nh, qa, qb, wb, depth, dq_min, drop=None):

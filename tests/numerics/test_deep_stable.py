@@ -1,0 +1,167 @@
+"""Steps settled as far-stable in a crossing search: the crossings, their branches and the guard.
+
+A crossing search (:func:`~app.numerics.stability.flutter_search`, the closed loop's too) settles
+a step whose doubt lies only among roots far in the stable half-plane without splitting it
+(:func:`~app.numerics.stability.matching._deep_stable`); where a branch so left uncertain reaches
+the axis, the locus is tracked again with every step resolved.  The references are the exact
+tracking of the same case (``exact_branches=True``, every step resolved as in a drawn locus) and,
+for the guard, a locus of non-interacting 2 x 2 blocks whose roots are known in closed form.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from app.numerics.stability import matching, tracking
+from app.numerics.stability.path import _FlightPath
+from app.numerics.stability.results import BranchInfo
+
+
+def test_deep_stable_settles_only_doubt_left_of_its_displacement():
+    """Two roots whose predictions are no better than their distance: settled at -50 with the optimal
+    assignment, the sharp root untouched; the same doubt next to the axis (-0.5) is left to the
+    splitting, and so is a step whose other doubt is not far-stable."""
+    for shift, expect in ((-50.0, True), (-0.5, False)):
+        wa = np.array([shift + 10j, shift + 11j, -3.0 + 40j])
+        wb = np.array([shift + 11.2j, shift + 10.1j, -3.0 + 41j])
+        pred = np.array([shift + 10.7j, shift + 10.6j, -3.0 + 41j])
+        p = np.abs(pred[:, None] - wb[None, :]).argmin(axis=1)
+        r = np.array([0.9, 0.9, 0.0])
+        st = np.array([2.0, 2.0, 0.0])
+        ok, newp, doubt = matching._deep_stable(wa[None], wb[None], pred[None], p[None], np.zeros(1, bool),
+                                                r[None], st[None])
+        assert bool(ok[0]) is expect
+        if expect:
+            np.testing.assert_array_equal(newp[0], [0, 1, 2])
+            assert doubt[0, 0] == doubt[0, 1] > 0 and doubt[0, 2] == 0
+    # A second, independent doubt next to the axis keeps the step unclear.
+    wa = np.array([-50 + 10j, -50 + 11j, -0.5 + 40j, -0.5 + 41j])
+    wb = np.array([-50 + 11.2j, -50 + 10.1j, -0.5 + 41.2j, -0.5 + 40.1j])
+    pred = np.array([-50 + 10.7j, -50 + 10.6j, -0.5 + 40.7j, -0.5 + 40.6j])
+    p = np.abs(pred[:, None] - wb[None, :]).argmin(axis=1)
+    ok, _newp, _doubt = matching._deep_stable(wa[None], wb[None], pred[None], p[None], np.zeros(1, bool),
+                                              np.full((1, 4), 0.9), np.full((1, 4), 2.0))
+    assert not ok[0]
+
+
+@dataclass
+class _Veering(_FlightPath):
+    """Eq. 14 stand-in, affine in ``s = q``: roots 1 and 2 veer (coupling ``eps``) near ``-55 + 40i`` while
+    root 3 passes the same place, a bystander pair sits at ``-5 - 2s + 90i``; conjugates complete the set.
+
+    Along their own diagonal lines root 1 (``-80 + 100 s + 40i``) would cross the axis at
+    ``s = 0.8`` and root 2 stay put, but at the veering (``s = 0.25``) the two exchange lines, so
+    the branch named 2 at ``q = 0`` is the one that crosses.  The veering happens far in the
+    stable half-plane and next to root 3, where a straight prediction across a coarse step picks
+    root 1's line for branch 1.
+    """
+
+    V_fixed: float | None = 1.0
+    rho: float | None = None
+    eps: float = 1.5
+
+    @property
+    def system(self):  # noqa: ANN201
+        return type("S", (), {"b": 1.0})()
+
+    def matrices(self, q):
+        s = np.asarray(q, dtype=float)[..., None, None]
+        c, z = -55.0 + 40j, 0.0 * s
+        l1 = -80.0 + 100.0 * s + 40j
+        l2 = c + (-10.0 - 40j) * (s - 0.25)
+        l3 = c + (20.0 + 60j) * (s - 0.27)
+        return np.block([[l1, self.eps + z, z], [self.eps + z, l2, z], [z, z, l3]])
+
+    def eigvals(self, q):
+        w = np.linalg.eigvals(self.matrices(q))
+        by = (-5.0 - 2.0 * np.asarray(q, dtype=float) + 90j)[..., None]
+        return np.concatenate([w, w.conj(), by, by.conj()], axis=-1)
+
+    def identify(self, q_ref, w):
+        ref = np.concatenate([np.diagonal(self.matrices(np.array([q_ref]))[0]), [-5.0 + 90j]])
+        ref = np.concatenate([ref, ref.conj()])
+        col = np.array([np.abs(w - x).argmin() for x in ref])
+        infos = [BranchInfo(j, "structural", j % 4 + 1, None, complex(w[col[j]]), abs(ref[j]), j < 4)
+                 for j in range(8)]
+        return infos, col, None
+
+
+def _spy_track(monkeypatch):
+    """Record the ``exact`` flag of every tracking :func:`~app.numerics.stability.tracking._locus` runs."""
+    calls = []
+    real_track = tracking._track
+
+    def spy(*a, **k):
+        calls.append(a[5] if len(a) > 5 else k.get("exact", True))
+        return real_track(*a, **k)
+
+    monkeypatch.setattr(tracking, "_track", spy)
+    return calls, real_track
+
+
+def _crossing_modes(locus):
+    return [br.mode for j, br in enumerate(locus.branches) if br.upper and np.any(locus.roots[:, j].real > 0)]
+
+
+def test_guard_retracks_a_branch_left_uncertain_that_reaches_the_axis(monkeypatch):
+    """The far-stable settling gives the veering's crossing line to branch 1; the guard tracks
+    again and names branch 2, as a 401-point exact tracking does.  With the guard off the
+    crossing is given to the wrong branch, so the guard is what keeps the name."""
+    sweep = _Veering()
+    fine = tracking._locus(sweep, 0.0, 1.0, 401, 4000, exact=True)[0]
+    assert _crossing_modes(fine) == [2]
+    calls, real_track = _spy_track(monkeypatch)
+    relaxed = tracking._locus(sweep, 0.0, 1.0, 13, 500, exact=False)[0]
+    assert calls == [False, True]
+    assert _crossing_modes(relaxed) == [2]
+    assert relaxed.unresolved_steps == 0
+
+    def no_guard(*a, **k):
+        out = real_track(*a, **k)
+        return out[:4] + (np.zeros_like(out[4]),)
+
+    monkeypatch.setattr(tracking, "_track", no_guard)
+    fooled = tracking._locus(sweep, 0.0, 1.0, 13, 500, exact=False)[0]
+    assert _crossing_modes(fooled) == [1]
+    assert fooled.q.size < relaxed.q.size
+
+
+@pytest.fixture(scope="module")
+def flap_wing():  # noqa: ANN201
+    from app.examples.wing import make_wing_store
+    from app.examples.wing_control import fm_closed_loop_model
+
+    wing = make_wing_store()
+    return wing, fm_closed_loop_model(wing)
+
+
+@pytest.mark.parametrize("factor, gain", [(0.3, 0.0), (0.3, 0.05), (1.0, 0.02), (3.0, 0.05), (10.0, 0.02)])
+def test_closed_loop_roger_crowd_is_settled_with_the_same_crossings(monkeypatch, flap_wing, factor, gain):
+    """The flap wing's closed loop with Roger lags (5 roots, each repeated once per mode): the
+    near-repeated lag roots crowd at every step, so the exact tracking splits them until its grid
+    cap.  The crossing search settles them without re-tracking (they share their names) on a
+    fraction of the points, and finds the same crossings, of the same branches, within 2 q_rtol
+    (q and frequency)."""
+    from app.examples.wing_control import pitch_rate_law
+    from app.numerics.control import closed_loop_flutter
+
+    wing, fm = flap_wing
+    m = fm.model(wing.k_theta * factor)
+    kw = dict(V_range=(1.0, 110.0), condition="matched", rho=1.225, M_cb=m.M_cb, q_rtol=1e-8)
+    calls, real_track = _spy_track(monkeypatch)
+    fast = closed_loop_flutter(m.system, [m.actuator], m.C_s, pitch_rate_law(gain), **kw)
+    assert calls == [False]
+    ref = closed_loop_flutter(m.system, [m.actuator], m.C_s, pitch_rate_law(gain), exact_branches=True, **kw)
+    # The exact tracking splits the crowd until its grid cap (20 n_points) and leaves steps unresolved.
+    assert fast.root_locus.unresolved_steps <= ref.root_locus.unresolved_steps
+    got = fast.crossings + fast.spurious
+    want = ref.crossings + ref.spurious
+    assert [(c.kind, c.direction, c.branch_kind, c.mode) for c in got] == \
+        [(c.kind, c.direction, c.branch_kind, c.mode) for c in want]
+    for c, r in zip(got, want):
+        assert c.q == pytest.approx(r.q, rel=2e-8)
+        assert c.omega == pytest.approx(r.omega, rel=2e-8, abs=1e-9 * max(r.omega, 1.0))
+    assert fast.root_locus.q.size < 0.8 * ref.root_locus.q.size
