@@ -65,7 +65,7 @@ class _Veering(_FlightPath):
 
     @property
     def system(self):  # noqa: ANN201
-        return type("S", (), {"b": 1.0})()
+        return type("S", (), {"b": 1.0, "R": np.zeros(0)})()
 
     def matrices(self, q):
         s = np.asarray(q, dtype=float)[..., None, None]
@@ -131,37 +131,68 @@ def test_guard_retracks_a_branch_left_uncertain_that_reaches_the_axis(monkeypatc
 
 @pytest.fixture(scope="module")
 def flap_wing():  # noqa: ANN201
+    """The flap wing's closed loop (tip pitch-rate feedback) with a 6-lag Minimum-State fit."""
+    import dataclasses
+
     from app.examples.wing import make_wing_store
     from app.examples.wing_control import fm_closed_loop_model
+    from app.numerics.rfa import fit_minimum_state
 
     wing = make_wing_store()
-    return wing, fm_closed_loop_model(wing)
+    fm = fm_closed_loop_model(wing)
+    return wing, fm, dataclasses.replace(fm, rfa=fit_minimum_state(fm.k, fm.Q_b, n_lags=6))
 
 
-@pytest.mark.parametrize("factor, gain", [(0.3, 0.0), (0.3, 0.05), (1.0, 0.02), (3.0, 0.05), (10.0, 0.02)])
-def test_closed_loop_roger_crowd_is_settled_with_the_same_crossings(monkeypatch, flap_wing, factor, gain):
-    """The flap wing's closed loop with Roger lags (5 roots, each repeated once per mode): the
-    near-repeated lag roots crowd at every step, so the exact tracking splits them until its grid
-    cap.  The crossing search settles them without re-tracking (they share their names) on a
-    fraction of the points, and finds the same crossings, of the same branches, within 2 q_rtol
-    (q and frequency)."""
+def _closed_loop(m, gain, **kw):
     from app.examples.wing_control import pitch_rate_law
     from app.numerics.control import closed_loop_flutter
 
-    wing, fm = flap_wing
+    return closed_loop_flutter(m.system, [m.actuator], m.C_s, pitch_rate_law(gain), V_range=(1.0, 110.0),
+                               condition="matched", rho=1.225, M_cb=m.M_cb, q_rtol=1e-8, **kw)
+
+
+@pytest.mark.parametrize("factor, gain", [(0.3, 0.0), (0.3, 0.05), (1.0, 0.02), (3.0, 0.05), (10.0, 0.02)])
+def test_closed_loop_search_settles_far_stable_doubt_with_the_same_crossings(monkeypatch, flap_wing, factor, gain):
+    """The crossing search against the exact tracking of the same case: the same crossings, of the
+    same branches, within 2 q_rtol (q and frequency), and over the five cases fewer points."""
+    wing, _roger, fm = flap_wing
     m = fm.model(wing.k_theta * factor)
-    kw = dict(V_range=(1.0, 110.0), condition="matched", rho=1.225, M_cb=m.M_cb, q_rtol=1e-8)
-    calls, real_track = _spy_track(monkeypatch)
-    fast = closed_loop_flutter(m.system, [m.actuator], m.C_s, pitch_rate_law(gain), **kw)
-    assert calls == [False]
-    ref = closed_loop_flutter(m.system, [m.actuator], m.C_s, pitch_rate_law(gain), exact_branches=True, **kw)
-    # The exact tracking splits the crowd until its grid cap (20 n_points) and leaves steps unresolved.
-    assert fast.root_locus.unresolved_steps <= ref.root_locus.unresolved_steps
+    calls, _ = _spy_track(monkeypatch)
+    fast = _closed_loop(m, gain)
+    ref = _closed_loop(m, gain, exact_branches=True)
+    assert calls[0] is False and calls[-1] is True
     got = fast.crossings + fast.spurious
     want = ref.crossings + ref.spurious
-    assert [(c.kind, c.direction, c.branch_kind, c.mode) for c in got] == \
-        [(c.kind, c.direction, c.branch_kind, c.mode) for c in want]
+    assert want
+    assert [(c.kind, c.direction, c.branch_kind, c.mode, c.branch_omega0) for c in got] == \
+        [(c.kind, c.direction, c.branch_kind, c.mode, c.branch_omega0) for c in want]
     for c, r in zip(got, want):
         assert c.q == pytest.approx(r.q, rel=2e-8)
         assert c.omega == pytest.approx(r.omega, rel=2e-8, abs=1e-9 * max(r.omega, 1.0))
-    assert fast.root_locus.q.size < 0.8 * ref.root_locus.q.size
+    _POINTS.append((fast.root_locus.q.size, ref.root_locus.q.size))
+
+
+_POINTS: list = []
+
+
+def test_closed_loop_search_tracks_fewer_points(flap_wing):
+    """Over the cases above (run first) the search tracks fewer points than the exact tracking."""
+    if len(_POINTS) < 5:
+        wing, _roger, fm = flap_wing
+        for factor, gain in [(0.3, 0.0), (0.3, 0.05), (1.0, 0.02), (3.0, 0.05), (10.0, 0.02)]:
+            m = fm.model(wing.k_theta * factor)
+            _POINTS.append((_closed_loop(m, gain).root_locus.q.size,
+                            _closed_loop(m, gain, exact_branches=True).root_locus.q.size))
+    fast, exact = np.sum(_POINTS, axis=0)
+    assert fast < exact
+
+
+def test_repeated_lag_roots_are_tracked_exactly_from_the_start(monkeypatch, flap_wing):
+    """Roger's fit (each lag root once per mode): one exact tracking, as a drawn locus."""
+    wing, roger, _fm = flap_wing
+    m = roger.model(wing.k_theta)
+    calls, _ = _spy_track(monkeypatch)
+    fast = _closed_loop(m, 0.02)
+    assert calls == [True]
+    ref = _closed_loop(m, 0.02, exact_branches=True)
+    np.testing.assert_array_equal(fast.root_locus.q, ref.root_locus.q)

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
 #: Prediction ratio (distance of the assigned root from its prediction over the
 #: distance of the best competitor) above which a step is split.
@@ -331,7 +333,7 @@ def _resolve_pairs(Y, T, nh, wb, tb, p, r_row, st, alt_col, _r=None):
     return np.where(ok[:, None], newp, p), ok
 
 
-def _deep_stable(wa, wb, pred, p, sign, r, st):
+def _deep_stable(wa, wb, pred, p, sign, r, st, names=None):
     """Unclear steps whose doubt lies only among roots far in the stable half-plane, ``E`` rows.
 
     A crossing needs a branch at or right of the imaginary axis.  The roots
@@ -345,7 +347,10 @@ def _deep_stable(wa, wb, pred, p, sign, r, st):
     would a branch reach the axis within the step without moving twice its
     chord away: the group is settled by its optimal assignment.  A step is
     settled when every group in doubt is; ``r, st`` are the per-root detail
-    of :func:`_step_match`, ``sign`` its sign flags.
+    of :func:`_step_match`, ``sign`` its sign flags.  With ``names`` (E, N),
+    a code per branch of ``wa``, only groups of one name are settled (Roger's
+    lag roots, repeated once per mode, share theirs): the branch identities
+    are then certain as far as any answer names them.
     Returns per row ``ok``, the assignment (E, N), and per root the label
     (1, 2, ...) of its settled group, 0 outside them (E, N): within a group
     the step leaves the branch identities uncertain (:func:`~.tracking._locus`
@@ -368,31 +373,17 @@ def _deep_stable(wa, wb, pred, p, sign, r, st):
         bad = shared | (r[e] > thr) | ((r[e] > _CLOSE) & (st[e] > _STEP))
         if not bad.any():
             continue
-        # Groups: union-find over rows 0..N-1 and columns N..2N-1.
-        parent = np.arange(2 * N)
-
-        def find(x):
-            while parent[x] != x:
-                parent[x] = parent[parent[x]]
-                x = parent[x]
-            return x
-
-        def join(x, y):
-            rx, ry = find(x), find(y)
-            if rx != ry:
-                parent[rx] = ry
-
-        for i in range(N):
-            join(i, N + pe[i])
-        for i in np.flatnonzero(bad):
-            join(i, N + Dx[i].argmin())
-            join(i, int(Dx[:, pe[i]].argmin()))
-        root = np.array([find(x) for x in range(2 * N)])
+        # Groups: connected components over rows 0..N-1 and columns N..2N-1.
+        bi = np.flatnonzero(bad)
+        src = np.concatenate([ar, bi, bi])
+        dst = np.concatenate([N + pe, N + Dx[bi].argmin(axis=1), Dx[:, pe[bi]].argmin(axis=0)])
+        graph = coo_matrix((np.ones(src.size), (src, dst)), shape=(2 * N, 2 * N))
+        root = connected_components(graph, directed=False)[1]
         pr = pe.copy()
         settled = np.zeros(N, int)
         for g in np.unique(root[:N][bad]):
             rows, cols = np.flatnonzero(root[:N] == g), np.flatnonzero(root[N:] == g)
-            if rows.size != cols.size:
+            if rows.size != cols.size or (names is not None and np.ptp(names[e, rows]) > 0):
                 continue
             a, c = linear_sum_assignment(D[np.ix_(rows, cols)])
             pg = cols[c]

@@ -234,7 +234,8 @@ def _locus(sweep: "_Sweep", q_lo: float, q_hi: float, n_points: int, max_points:
     ``exact=False`` (a crossing search): doubt among roots far in the stable half-plane is settled
     without splitting (:class:`_Track`).  Every crossing is found either way; where a branch whose
     identity such a step left uncertain reaches the axis (its crossing is named after it), the
-    locus is tracked again with every step resolved.
+    locus is tracked again with every step resolved.  Systems with repeated lag roots (Roger's
+    fit) are tracked exactly from the start.
     """
     grid = _search_grid(sweep, q_lo, q_hi, n_points)
     W = sweep.eigvals(grid)
@@ -249,6 +250,10 @@ def _locus(sweep: "_Sweep", q_lo: float, q_hi: float, n_points: int, max_points:
         origin = None if origin is None else origin[keep]
         sweep = _Deflated(sweep, drop)
     W_grid = W
+    R = np.asarray(sweep.system.R)
+    # Roger's lag roots repeat once per mode: their crowd is settled at nearly every step, and a
+    # real root leaving it (a divergence) would have the locus tracked again anyway.
+    exact = exact or np.unique(R).size < R.size
     q, W, P, n_bad, loose = _track(sweep, grid, W_grid, max_points, origin, exact)
     ridx = _columns(P, keep.size)
     if not exact and loose.any() and _mixed_names(W, ridx, loose, infos, order, keep):
@@ -295,7 +300,7 @@ def _columns(P: np.ndarray, N: int) -> np.ndarray:
     return ridx
 
 
-def _chain(bt: _Batch, var, H, T, nh, qa, qb, wb, depth, dq_min, drop=None):
+def _chain(bt: _Batch, var, H, T, nh, qa, qb, wb, depth, dq_min, drop=None, names=None):
     """Assignment of the tracked branches (history ``H`` at ``T``, newest at ``qa``) to the raw roots ``wb`` at ``qb``.
 
     ``H`` (E, 3, N) holds the branch roots at up to three previous points
@@ -305,7 +310,10 @@ def _chain(bt: _Batch, var, H, T, nh, qa, qb, wb, depth, dq_min, drop=None):
     pairs at once) down to a depth limit.  Returns ``p`` (E, N), branch
     ``j`` being root ``wb[p[j]]``, and an ``unresolved`` flag per pair.
     ``drop`` (E, k) are stationary roots left out of the tracking (see
-    :func:`_stationary`); the midpoint eigenvalues lose them too.
+    :func:`_stationary`); the midpoint eigenvalues lose them too.  ``names``
+    (E, N) codes the branches' names (:func:`_branch_names`): doubt within
+    one name far in the stable half-plane is settled without splitting
+    (:func:`~.matching._deep_stable`).
     """
     wa = H[:, 2]
     pred = _extrapolate(T, H, nh, bt.t(qb))
@@ -318,6 +326,11 @@ def _chain(bt: _Batch, var, H, T, nh, qa, qb, wb, depth, dq_min, drop=None):
         pe, ok = _resolve_pairs(H[e], T[e], nh[e], wb[e], tb[e], p[e], *(x[e] for x in det))
         e, pe = e[ok], pe[ok]
         p[e], unclear[e], perm[e] = pe, False, True
+    e = np.flatnonzero(unclear)
+    if e.size and names is not None:
+        ok, pe, _ = _deep_stable(wa[e], wb[e], pred[e], p[e], sign[e], det[3][e], det[1][e], names[e])
+        e = e[ok]
+        p[e], unclear[e], perm[e] = pe[ok], False, True
     unresolved = np.zeros(wa.shape[0], bool)
     split = np.flatnonzero(unclear & (qb - qa > dq_min))
     if depth >= _SWEEP_DEPTH:
@@ -331,17 +344,30 @@ def _chain(bt: _Batch, var, H, T, nh, qa, qb, wb, depth, dq_min, drop=None):
         if ds is not None:
             wm = _without(wm, ds)
         Hs, Ts, ns = H[split], T[split], nh[split]
-        p1, u1 = _chain(bt, sv, Hs, Ts, ns, qa[split], qm, wm, depth + 1, dq_min, ds)
+        nm = None if names is None else names[split]
+        p1, u1 = _chain(bt, sv, Hs, Ts, ns, qa[split], qm, wm, depth + 1, dq_min, ds, nm)
         wm_b = np.take_along_axis(wm, p1, axis=1)
         H2 = np.concatenate([Hs[:, 1:], wm_b[:, None]], axis=1)
         T2 = np.concatenate([Ts[:, 1:], bt.t(qm)[:, None]], axis=1)
-        p2, u2 = _chain(bt, sv, H2, T2, np.minimum(ns + 1, 3), qm, qb[split], wb[split], depth + 1, dq_min, ds)
+        p2, u2 = _chain(bt, sv, H2, T2, np.minimum(ns + 1, 3), qm, qb[split], wb[split], depth + 1, dq_min, ds, nm)
         p[split] = p2
         unresolved[split] = u1 | u2
         perm[split] = True
     for e in np.flatnonzero(~perm):
         p[e] = _assign(wb[e], pred[e])
     return p, unresolved
+
+
+def _branch_names(bt: _Batch, N: int) -> np.ndarray:
+    """A code per branch column of a batch (:func:`~.branches._identify_batch` order): structural
+    roots and any further poles their own column, lag roots the first column of their value
+    (Roger's lag roots repeat once per mode and share a name)."""
+    code = np.arange(N)
+    n2, R = 2 * bt.n, np.asarray(bt.R)
+    if R.size:
+        _, first, inv = np.unique(R, return_index=True, return_inverse=True)
+        code[n2:n2 + R.size] = n2 + first[inv.reshape(-1)]
+    return code
 
 
 def _track_batch(bt: _Batch, grid: np.ndarray, W0: np.ndarray, chunk: int = 256):
@@ -383,6 +409,9 @@ def _track_batch(bt: _Batch, grid: np.ndarray, W0: np.ndarray, chunk: int = 256)
             if matched:
                 origin = np.take_along_axis(origin, keep, axis=1)
         Nt = w0.shape[1]
+        names = np.broadcast_to(_branch_names(bt, N), (ne, N))
+        if keep is not None:
+            names = np.take_along_axis(names, keep, axis=1)
         H = np.zeros((ne, 3, Nt), complex)
         T = np.zeros((ne, 3))
         H[:, 2] = w0
@@ -396,7 +425,7 @@ def _track_batch(bt: _Batch, grid: np.ndarray, W0: np.ndarray, chunk: int = 256)
         lvar = np.arange(ne)
         for i in range(nq - 1):
             p, u = _chain(sub, lvar, H, T, nh, np.full(ne, grid[i]), np.full(ne, grid[i + 1]), W[:, i],
-                          0, dq_min, drop)
+                          0, dq_min, drop, names)
             wt = np.take_along_axis(W[:, i], p, axis=1)
             if keep is None:
                 roots[sl, i + 1] = wt
