@@ -133,3 +133,48 @@ def test_small_and_unordered_sweeps():
     np.testing.assert_array_equal(shuffled.mode, full.mode[perm])
     few = flutter_sweep(GM[:5], GB[:5], GK[:5], *aero, (0.0, 3.0), V=1.0, workers=1)
     np.testing.assert_array_equal(few.q_F, full.q_F[:5])
+
+
+def test_closed_loop_sweep_is_continued_and_equals_the_per_variation_search(monkeypatch):
+    """The flap wing's closed loop (tip pitch-rate feedback, 6-lag Minimum-State fit), 40 spring
+    values: the sweep is continued between anchors (fewer variations tracked than swept) and each
+    variation's answer is :func:`closed_loop_flutter`'s within 2 q_rtol, with identical modes."""
+    import dataclasses
+
+    from app.examples.wing import make_wing_store
+    from app.examples.wing_control import fm_closed_loop_model, pitch_rate_law
+    from app.numerics.control import closed_loop_flutter, closed_loop_flutter_sweep
+    from app.numerics.rfa import fit_minimum_state
+    from app.numerics.stability import sweep as sweep_mod
+
+    wing = make_wing_store()
+    fm = fm_closed_loop_model(wing)
+    fm = dataclasses.replace(fm, rfa=fit_minimum_state(fm.k, fm.Q_b, n_lags=6))
+    ms = [fm.model(k) for k in wing.k_theta * np.geomspace(0.03, 21.0, 40)]
+    s0, law = ms[0].system, pitch_rate_law(0.02)
+    flight = dict(V_range=(1.0, 110.0), condition="matched", rho=1.225)
+    tracked = []
+    core = cont._sweep_core
+
+    def spy(bt, *a, **k):
+        tracked.append(bt.GM.shape[0])
+        return core(bt, *a, **k)
+
+    monkeypatch.setattr(cont, "_sweep_core", spy)
+    stack = [np.stack([getattr(m.system, f) for m in ms]) for f in ("GM", "GB", "GK")]
+    res = closed_loop_flutter_sweep(*stack, s0.A0, s0.A1, s0.A2, s0.D, s0.E, s0.R, s0.b, [ms[0].actuator],
+                                    ms[0].C_s, law, M_cb=np.stack([m.M_cb for m in ms]), k_range=s0.k_range,
+                                    q_rtol=Q_RTOL, workers=1, **flight)
+    assert 0 < sum(tracked) < len(ms)
+    assert sweep_mod._sweep_core is not spy
+    ref = {k: np.full(len(ms), np.nan) for k in ("q_F", "omega_F", "q_D")}
+    ref["mode"] = np.full(len(ms), -1)
+    for i, m in enumerate(ms):
+        r = closed_loop_flutter(m.system, [m.actuator], m.C_s, law, M_cb=m.M_cb, q_rtol=Q_RTOL, **flight)
+        if r.flutter is not None:
+            ref["q_F"][i], ref["omega_F"][i] = r.flutter.q, r.flutter.omega
+            ref["mode"][i] = r.flutter.mode if r.flutter.mode is not None else -1
+        if r.divergence is not None:
+            ref["q_D"][i] = r.divergence.q
+    assert np.isfinite(ref["q_F"]).all() and len(set(ref["mode"].tolist())) >= 2, "the sweep switches flutter mode"
+    _assert_same(res, ref)

@@ -29,6 +29,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from ..stability.branches import _identify, _identify_batch
+from ..stability.continuation import _sweep_continued
 from ..stability.crossing import _crossings_on_locus
 from ..stability.path import _check_counts, _dcoeffs, _flight_coeffs, _q_bounds
 from ..stability.results import BranchInfo, FlutterResult, FlutterSweepResult
@@ -325,7 +326,7 @@ def closed_loop_flutter(system, actuators, sensors, law, q_range=None, *, V_rang
 def closed_loop_flutter_sweep(GM, GB, GK, A0, A1, A2, D, E, R, b, actuators, sensors, law, q_range=None, *,
                               M_cb=None, V_range=None, condition: str = "nonmatched", V=None, rho=None,
                               k_range=None, n_points: int = _N_POINTS_SWEEP, q_rtol: float = 1e-6,
-                              workers: int | None = None) -> FlutterSweepResult:
+                              workers: int | None = None, continuation: bool = True) -> FlutterSweepResult:
     """Closed-loop flutter and divergence boundaries of many structural variations at once.
 
     :func:`app.numerics.stability.flutter_sweep` on the closed-loop matrices:
@@ -349,8 +350,10 @@ def closed_loop_flutter_sweep(GM, GB, GK, A0, A1, A2, D, E, R, b, actuators, sen
         As in :func:`closed_loop_system`.
     law : ControlLaw or sequence of ControlLaw
         One law for all variations, or one per variation (equal shapes).
-    q_range, V_range, condition, V, rho, k_range, n_points, q_rtol, workers :
-        As in :func:`~app.numerics.stability.flutter_sweep`.
+    q_range, V_range, condition, V, rho, k_range, n_points, q_rtol, workers, continuation :
+        As in :func:`~app.numerics.stability.flutter_sweep`.  The
+        continuation along the sweep applies to a law shared by every
+        variation; a law per variation (a gain schedule) tracks every one.
     M_cb : array_like, shape (n, n_c) or (N_var, n, n_c), optional
         Control mass coupling of the basic modes, shared or per variation.
 
@@ -419,7 +422,8 @@ def closed_loop_flutter_sweep(GM, GB, GK, A0, A1, A2, D, E, R, b, actuators, sen
             np.broadcast_to(_extra_poles(red, laws[0])[0], (sel.size, red["act"][0].shape[0]))
         cb = _ClosedLoopBatch(bt.GM[sel], bt.GB[sel], bt.GK[sel], bt.A0s, bt.A1s, bt.A2s, bt.D, bt.Es, bt.R, bt.b,
                               bt.V_fixed, bt.rho, aero=aero, ctx=red, Mx=Mx[sel], law=arrays, poles=poles)
-        parts.append((sel, _sweep_parallel(cb, q_lo, q_hi, _k_range(k_range), int(n_points), float(q_rtol), workers)))
+        run = _sweep_continued if continuation and isinstance(law, ControlLaw) else _sweep_parallel
+        parts.append((sel, run(cb, q_lo, q_hi, _k_range(k_range), int(n_points), float(q_rtol), workers)))
     if len(parts) == 1:
         return parts[0][1]
     res = parts[0][1]
