@@ -196,3 +196,20 @@ def test_repeated_lag_roots_are_tracked_exactly_from_the_start(monkeypatch, flap
     assert calls == [True]
     ref = _closed_loop(m, 0.02, exact_branches=True)
     np.testing.assert_array_equal(fast.root_locus.q, ref.root_locus.q)
+
+
+def test_components_are_scipys_connected_components():
+    """The small-graph labelling of the settled groups against scipy.sparse.csgraph (random graphs)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        n = int(rng.integers(2, 150))
+        k = int(rng.integers(1, 2 * n))
+        src, dst = rng.integers(0, n, k), rng.integers(0, n, k)
+        got = matching._components(src, dst, n)
+        ref = connected_components(coo_matrix((np.ones(k), (src, dst)), shape=(n, n)), directed=False)[1]
+        assert np.unique(got).size == np.unique(ref).size
+        assert all(np.unique(ref[got == g]).size == 1 for g in np.unique(got))
+        assert np.all(got <= np.arange(n))

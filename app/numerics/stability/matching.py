@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 
 #: Prediction ratio (distance of the assigned root from its prediction over the
 #: distance of the best competitor) above which a step is split.
@@ -333,6 +331,20 @@ def _resolve_pairs(Y, T, nh, wb, tb, p, r_row, st, alt_col, _r=None):
     return np.where(ok[:, None], newp, p), ok
 
 
+def _components(src: np.ndarray, dst: np.ndarray, n: int) -> np.ndarray:
+    """Connected-component label (its smallest node) of each of ``n`` nodes joined by the edges ``src -- dst``."""
+    lab = np.arange(n)
+    while True:
+        m = np.minimum(lab[src], lab[dst])
+        new = lab.copy()
+        np.minimum.at(new, src, m)
+        np.minimum.at(new, dst, m)
+        new = new[new]  # pointer jumping: follow labels to their own labels
+        if np.array_equal(new, lab):
+            return lab
+        lab = new
+
+
 def _deep_stable(wa, wb, pred, p, sign, r, st, names=None):
     """Unclear steps whose doubt lies only among roots far in the stable half-plane, ``E`` rows.
 
@@ -377,8 +389,7 @@ def _deep_stable(wa, wb, pred, p, sign, r, st, names=None):
         bi = np.flatnonzero(bad)
         src = np.concatenate([ar, bi, bi])
         dst = np.concatenate([N + pe, N + Dx[bi].argmin(axis=1), Dx[:, pe[bi]].argmin(axis=0)])
-        graph = coo_matrix((np.ones(src.size), (src, dst)), shape=(2 * N, 2 * N))
-        root = connected_components(graph, directed=False)[1]
+        root = _components(src, dst, 2 * N)
         pr = pe.copy()
         settled = np.zeros(N, int)
         for g in np.unique(root[:N][bad]):
