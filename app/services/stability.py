@@ -193,10 +193,9 @@ def flutter(ctx: Context, tenant_id: str, model_id: str, body: FlutterQuery) -> 
     keep: dict[str, Any] = {}
     res = _solve_flutter(entry, body, vals, keep)
     crossings = [crossing_out(c) for c in res.crossings]
-    if body.loop == "open":
-        from app.services.stability_plots import name_divergence
+    from app.services.stability_plots import name_divergence
 
-        name_divergence(entry, vals, body.damping, crossings, keep.get("GM_GK"))
+    name_divergence(entry, vals, body.damping, crossings, keep.get("GM_GK"), body)
     if body.estimates:
         from app.services.flutter_trust import annotate
 

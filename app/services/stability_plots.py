@@ -24,7 +24,8 @@ from app.services.stability import _matrices, _need_aero, _solve_flutter, crossi
 from app.services.units import model_units  # noqa: F401  (plots label their axes with them)
 
 def divergence_branch(entry: CachedModel, vals: np.ndarray, damping: str, q_D: float,
-                      matrices: tuple[np.ndarray, np.ndarray] | None = None) -> dict[str, Any]:
+                      matrices: tuple[np.ndarray, np.ndarray] | None = None,
+                      xi: np.ndarray | None = None) -> dict[str, Any]:
     """The structural branch of a divergence at ``q_D``: the mode whose static stiffness vanishes.
 
     At divergence the static aeroelastic stiffness ``GK_ba + q_D Q(0)``
@@ -32,7 +33,9 @@ def divergence_branch(entry: CachedModel, vals: np.ndarray, damping: str, q_D: f
     vector is compared (``GM``-weighted) with the undamped modes of the
     actual case (Eq. 23, ascending frequency, the numbering of the
     root-locus branches) and the best-matching mode is named, 1-based.
-    ``matrices`` are the case's ``(GM, GK)`` when the caller has them already.
+    ``matrices`` are the case's ``(GM, GK)`` when the caller has them already;
+    ``xi`` the modal part of the divergence root's eigenvector when it is not
+    the open loop's (a closed loop's static law changes the null vector).
     """
     import scipy.linalg as sla
 
@@ -41,8 +44,9 @@ def divergence_branch(entry: CachedModel, vals: np.ndarray, damping: str, q_D: f
         matrices = GM[0], GK[0]
     GM, GK = (np.asarray(m) for m in matrices)
     n = GK.shape[0]
-    K_bar = GK + q_D * np.asarray(entry.aero.rfa.A0)[:n, :n]
-    xi = np.linalg.svd(K_bar)[2][-1]
+    if xi is None:
+        K_bar = GK + q_D * np.asarray(entry.aero.rfa.A0)[:n, :n]
+        xi = np.linalg.svd(K_bar)[2][-1]
     lam, chi = sla.eigh(0.5 * (GK + GK.T), 0.5 * (GM + GM.T))
     corr = np.abs(chi.T @ GM @ xi)
     j = int(np.argmax(corr))
@@ -50,11 +54,26 @@ def divergence_branch(entry: CachedModel, vals: np.ndarray, damping: str, q_D: f
 
 
 def name_divergence(entry: CachedModel, vals: np.ndarray, damping: str, crossings: list[dict[str, Any]],
-                    matrices: tuple[np.ndarray, np.ndarray] | None = None) -> None:
-    """Divergence found on a lag-tracked real root is reported on its structural branch."""
+                    matrices: tuple[np.ndarray, np.ndarray] | None = None, body: Any = None) -> None:
+    """Divergence found on a lag-tracked (closed loop: also actuator- or controller-tracked) real root
+    is reported on its structural branch; a closed-loop query's (``body.loop == "closed"``) from the
+    null vector of its closed-loop matrix at ``q_D``."""
     for c in crossings:
         if c["type"] == "divergence" and c["branch"]["kind"] != "structural":
-            c["branch"] = divergence_branch(entry, vals, damping, c["dynamic_pressure"], matrices)
+            closed = body is not None and getattr(body, "loop", "open") == "closed"
+            xi = _closed_loop_null_vector(entry, vals, body, c) if closed else None
+            c["branch"] = divergence_branch(entry, vals, damping, c["dynamic_pressure"], matrices, xi)
+
+
+def _closed_loop_null_vector(entry: CachedModel, vals: np.ndarray, body: Any, c: dict[str, Any]) -> np.ndarray:
+    """Modal part ``xi`` (states ``[xi, xi', ...]``) of the closed loop's root at ``s = 0`` at the divergence ``c``."""
+    from app.numerics.control import closed_loop_state_matrix
+    from app.services.stability import _law, _system
+
+    system = _system(entry, vals, body.damping)
+    A = closed_loop_state_matrix(system, float(c["dynamic_pressure"]), float(c["velocity"]), entry.control.actuators,
+                                 entry.C_s, _law(entry, body.law, vals[0]), M_cb=entry.control_mass(vals[0]))
+    return np.linalg.svd(A)[2][-1].real[:system.n]
 
 
 def _fictitious_dominated(entry: CachedModel, vals: np.ndarray, damping: str) -> set[int]:
@@ -109,8 +128,7 @@ def draw_locus(ctx: Context, tenant_id: str, model_id: str, entry: CachedModel, 
     res = _solve_flutter(entry, body, vals)
     locus = returned_locus(entry, body, vals)
     crossings = [crossing_out(c) for c in res.crossings]
-    if body.loop == "open":
-        name_divergence(entry, vals, body.damping, crossings)
+    name_divergence(entry, vals, body.damping, crossings, body=body)
     hidden = set() if body.include_fictitious or body.modes is not None else _fictitious_dominated(
         entry, vals, body.damping)
     idx = [i for i, br in enumerate(locus.branches)

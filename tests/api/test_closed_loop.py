@@ -175,3 +175,18 @@ def test_bad_control_definitions(client, section_model):  # noqa: ANN001
     is_problem(client.post(f"/v1/models/{section_model[1]}/flutter",
                            json={"flight": FLIGHT, "loop": "closed", "method": "pk"}), 422, "method")
     assert json.dumps(defn)  # the fixture definition itself stays valid
+
+
+def test_closed_loop_divergence_is_named_on_its_structural_branch(client, section_model):  # noqa: ANN001
+    """The pitch-rate law has no static gain, so the closed loop diverges where the open loop does
+    (U_D = sqrt(mu r^2 / (1 + 2a)) = 2.83 b omega_theta); the real root through s = 0 is named on the
+    structural branch the open-loop answer gives, not on the lag, actuator or compensator root it
+    was tracked from."""
+    _defn, mid = section_model
+    url = f"/v1/models/{mid}/flutter"
+    open_ = client.post(url, json={"flight": FLIGHT}).json()["divergence"]
+    closed = client.post(url, json={"flight": FLIGHT, "loop": "closed"}).json()["divergence"]
+    assert open_["velocity"] == pytest.approx(np.sqrt(20.0 * 0.24 / (1 + 2 * ref.A_EA)), rel=5e-2)
+    assert closed["dynamic_pressure"] == pytest.approx(open_["dynamic_pressure"], rel=1e-5)
+    assert open_["branch"]["kind"] == "structural"
+    assert closed["branch"] == open_["branch"]
