@@ -47,6 +47,22 @@ def test_deep_stable_settles_only_doubt_left_of_its_displacement():
     assert not ok[0]
 
 
+def test_a_crowd_moving_together_is_settled_by_its_prediction_error():
+    """Near-repeated real roots growing like V (Roger's lag roots off a tiny q): they move by 27 per
+    step, far more than their distance to the axis, but their predictions miss by 0.3 or less, so
+    the group is settled; with one root of the crowd at -0.5 it is not."""
+    for last, expect in ((-30.3, True), (-0.5, False)):
+        wa = np.array([-3.333, -3.3331, -2.0 + 40j])
+        pred = np.array([-30.59, -30.589, -18.0 + 41j])
+        wb = np.array([-30.589, last, -18.0 + 41j])
+        p = np.array([0, 1, 2])
+        ok, newp, _doubt = matching._deep_stable(wa[None], wb[None], pred[None], p[None], np.zeros(1, bool),
+                                                 np.array([[0.9, 0.9, 0.0]]), np.array([[1e5, 1e5, 0.0]]))
+        assert bool(ok[0]) is expect
+        if expect:
+            np.testing.assert_array_equal(newp[0], [0, 1, 2])
+
+
 @dataclass
 class _Veering(_FlightPath):
     """Eq. 14 stand-in, affine in ``s = q``: roots 1 and 2 veer (coupling ``eps``) near ``-55 + 40i`` while
@@ -187,15 +203,29 @@ def test_closed_loop_search_tracks_fewer_points(flap_wing):
     assert fast < exact
 
 
-def test_repeated_lag_roots_are_tracked_exactly_from_the_start(monkeypatch, flap_wing):
-    """Roger's fit (each lag root once per mode): one exact tracking, as a drawn locus."""
+def test_roger_crowd_is_settled_with_the_same_crossings(flap_wing):
+    """Roger's fit (each lag root once per mode, 101 states): the near-repeated lag roots crowd at
+    every step, and the exact tracking splits them to its grid cap.  The search finds the same
+    crossings, of the same kinds and branches (a divergence's lag root of origin aside), within
+    2 q_rtol, on a fraction of the points."""
     wing, roger, _fm = flap_wing
-    m = roger.model(wing.k_theta)
-    calls, _ = _spy_track(monkeypatch)
-    fast = _closed_loop(m, 0.02)
-    assert calls == [True]
-    ref = _closed_loop(m, 0.02, exact_branches=True)
-    np.testing.assert_array_equal(fast.root_locus.q, ref.root_locus.q)
+    fast_pts = exact_pts = 0
+    for factor in (0.3, 1.0, 10.0):
+        m = roger.model(wing.k_theta * factor)
+        fast = _closed_loop(m, 0.02)
+        ref = _closed_loop(m, 0.02, exact_branches=True)
+        got, want = fast.crossings + fast.spurious, ref.crossings + ref.spurious
+        assert want
+        assert [(c.kind, c.direction, c.branch_kind, c.mode) for c in got] == \
+            [(c.kind, c.direction, c.branch_kind, c.mode) for c in want]
+        for c, r in zip(got, want):
+            assert c.q == pytest.approx(r.q, rel=2e-8)
+            assert c.omega == pytest.approx(r.omega, rel=2e-8, abs=1e-9 * max(r.omega, 1.0))
+            if not (c.kind == "divergence" and c.branch_kind == "lag"):
+                assert c.branch_omega0 == r.branch_omega0
+        fast_pts += fast.root_locus.q.size
+        exact_pts += ref.root_locus.q.size
+    assert fast_pts < 0.5 * exact_pts
 
 
 def test_components_are_scipys_connected_components():

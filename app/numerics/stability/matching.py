@@ -19,6 +19,9 @@ _STEP = 0.5
 #: ... unless the prediction is this much closer than any competitor (a resolved
 #: crossing or a smooth close pass), the only case where such a step is kept.
 _CLOSE = 0.01
+#: A far-stable group (:func:`_deep_stable`) keeps its real parts left of this many times the
+#: largest distance of its roots from their predictions.
+_STRAY = 4.0
 #: Roots closer than this times the largest root magnitude coincide (are interchangeable).
 _COINCIDENT = 1e-9
 
@@ -352,12 +355,15 @@ def _deep_stable(wa, wb, pred, p, sign, r, st, names=None):
     that make the step unclear (:func:`_unclear`: prediction ratio above the
     threshold, or not sharp while moving by more than half the local
     spacing, or a root shared) and the roots they compete for fall into
-    groups that share no root.  In a group whose roots, their
-    predictions and every root it could be given keep real parts left of
-    ``-d``, ``d`` being the largest displacement any assignment within it
-    implies, no choice makes a real part change sign at either end, nor
-    would a branch reach the axis within the step without moving twice its
-    chord away: the group is settled by its optimal assignment.  A step is
+    groups that share no root.  In a group whose roots, their predictions
+    and every root it could be given keep real parts left of ``-d``, no
+    choice makes a real part change sign at either end, nor would a branch
+    reach the axis within the step: ``d`` is the largest displacement any
+    assignment within the group implies (the branch would have to move
+    twice its chord away), or, if smaller, ``_STRAY`` times how far the
+    group's roots lie from its predictions (a crowd moving together, as
+    Roger's near-repeated lag roots do, strays little from the paths its
+    history draws).  Such a group is settled by its optimal assignment.  A step is
     settled when every group in doubt is; ``r, st`` are the per-root detail
     of :func:`_step_match`, ``sign`` its sign flags.  With ``names`` (E, N),
     a code per branch of ``wa``, only groups of one name are settled (Roger's
@@ -398,8 +404,13 @@ def _deep_stable(wa, wb, pred, p, sign, r, st, names=None):
                 continue
             a, c = linear_sum_assignment(D[np.ix_(rows, cols)])
             pg = cols[c]
-            d = max(np.abs(wb[e, pg] - wa[e, rows[a]]).max(), np.abs(pred[e, rows] - wa[e, rows]).max(),
-                    np.abs(wb[e, cols][None, :] - wa[e, rows][:, None]).min(axis=1).max())
+            # The largest move any assignment within the group implies, or (where the predictions
+            # draw the group's paths well) how far its roots stray from them: the worst prediction
+            # error of the assignment and of any root to its nearest prediction, with a margin.
+            Dg = D[np.ix_(rows, cols)]
+            move = max(np.abs(wb[e, pg] - wa[e, rows[a]]).max(), np.abs(pred[e, rows] - wa[e, rows]).max(),
+                       np.abs(wb[e, cols][None, :] - wa[e, rows][:, None]).min(axis=1).max())
+            d = min(move, _STRAY * max(Dg[a, c].max(), Dg.min(axis=0).max()))
             right = max(wa[e, rows].real.max(), pred[e, rows].real.max(), wb[e, cols].real.max())
             if d > 0.0 and right < -d:
                 pr[rows[a]] = pg

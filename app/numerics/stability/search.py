@@ -112,8 +112,10 @@ def find_crossings(system: AeroelasticSystem, q_range=None, *, V_range=None, con
         half-plane (real parts left of minus the largest displacement the
         doubt allows) is settled without splitting: the crossings and their
         branches are the same (a branch left uncertain that reaches the axis
-        makes the whole locus tracked again), but the returned locus may
-        swap the identities of heavily damped roots where they crowd.
+        makes the whole locus tracked again), except which lag root a
+        divergence found on a lag branch left (``branch_omega0``), and the
+        returned locus may swap the identities of heavily damped roots where
+        they crowd.
 
     Returns
     -------

@@ -234,8 +234,8 @@ def _locus(sweep: "_Sweep", q_lo: float, q_hi: float, n_points: int, max_points:
     ``exact=False`` (a crossing search): doubt among roots far in the stable half-plane is settled
     without splitting (:class:`_Track`).  Every crossing is found either way; where a branch whose
     identity such a step left uncertain reaches the axis (its crossing is named after it), the
-    locus is tracked again with every step resolved.  Systems with repeated lag roots (Roger's
-    fit) are tracked exactly from the start.
+    locus is tracked again with every step resolved (not for a real root reaching it from among
+    lag roots only: which lag root a divergence left carries no meaning).
     """
     grid = _search_grid(sweep, q_lo, q_hi, n_points)
     W = sweep.eigvals(grid)
@@ -250,10 +250,6 @@ def _locus(sweep: "_Sweep", q_lo: float, q_hi: float, n_points: int, max_points:
         origin = None if origin is None else origin[keep]
         sweep = _Deflated(sweep, drop)
     W_grid = W
-    R = np.asarray(sweep.system.R)
-    # Roger's lag roots repeat once per mode: their crowd is settled at nearly every step, and a
-    # real root leaving it (a divergence) would have the locus tracked again anyway.
-    exact = exact or np.unique(R).size < R.size
     q, W, P, n_bad, loose = _track(sweep, grid, W_grid, max_points, origin, exact)
     ridx = _columns(P, keep.size)
     if not exact and loose.any() and _mixed_names(W, ridx, loose, infos, order, keep):
@@ -273,7 +269,9 @@ def _mixed_names(W, ridx, loose, infos, order, keep) -> bool:
     """Whether a tracked branch that reaches the axis passed a far-stable group (``loose``, see
     :func:`_track`) holding a branch of another name (kind, mode, ``q = 0`` frequency): its
     crossing would then be named after a guess.  Repeated roots (Roger's lag roots, one per mode)
-    share a name, so settling among them is no guess."""
+    share a name, so settling among them is no guess; nor is settling among lag roots of other
+    values for a real root that reaches the axis (a divergence), whose lag root of origin is
+    arbitrary (the service names a divergence after the mode of its null vector)."""
     pos = np.full(len(order), -1)
     pos[keep] = np.arange(keep.size)
     name = [None] * keep.size
@@ -283,10 +281,18 @@ def _mixed_names(W, ridx, loose, infos, order, keep) -> bool:
             name[pos[c]] = (br.kind, br.mode, float(np.float32(br.omega0)))
     lab = np.take_along_axis(loose, ridx[:-1], axis=1)  # group of each branch at each step
     fl = 1e-9 * np.maximum(np.abs(W).max(axis=1), 1e-300)
-    near = np.any(np.take_along_axis(W, ridx, axis=1).real >= -fl[:, None], axis=0)
+    cols = np.take_along_axis(W, ridx, axis=1)
+    at_axis = cols.real >= -fl[:, None]
+    near = np.any(at_axis, axis=0)
+    # A real root reaching the axis among lag roots only is a divergence on "a lag root": which of
+    # them carries no meaning (answers name a divergence after its structural null vector).
+    real_lag = np.all(np.where(at_axis, cols.imag == 0.0, True), axis=0)
     for c in np.flatnonzero(near & np.any(lab > 0, axis=0)):
         for i in np.flatnonzero(lab[:, c]):
-            if any(name[k] != name[c] for k in np.flatnonzero(lab[i] == lab[i, c])):
+            group = [name[k] for k in np.flatnonzero(lab[i] == lab[i, c])]
+            if real_lag[c] and all(g[0] == "lag" for g in group):
+                continue
+            if any(g != name[c] for g in group):
                 return True
     return False
 
