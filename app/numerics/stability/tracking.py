@@ -113,14 +113,30 @@ class _Track:
         self.perm = np.zeros(ns, bool)
         self.fixed = np.zeros(ns, bool)
         self.loose = np.zeros((ns, N), int)
-        # Nearest neighbours seed the history of the first pass (every step is then computed
-        # from predictions; a wrong seed only costs a further pass).
-        p0 = np.abs(W[:-1, :, None] - W[1:, None, :]).argmin(axis=2)
-        ok = np.all(np.sort(p0, axis=1) == np.arange(N), axis=1)
-        self.P[ok], self.Pinv[ok], self.perm[ok] = p0[ok], np.argsort(p0[ok], axis=1), True
+        # Linear predictions along the seeded branches seed the history of the first pass (every
+        # step is then computed from predictions; a wrong seed only costs a further pass, and
+        # seeds by nearest neighbour alone make changes travel one step per pass).
+        for i in range(ns):
+            self._seed(i)
         if origin is not None:
             self.P[0], self.Pinv[0] = np.arange(N), np.arange(N)
             self.perm[0] = self.fixed[0] = True
+
+    def _seed(self, i):
+        """Seed step ``i``: each root of ``W[i]`` goes to the root of ``W[i + 1]`` nearest its linear
+        prediction along the seeded branch (constant at the first step)."""
+        W, t = self.W, self.t
+        pred = W[i]
+        if i:
+            back = W[i - 1][self.Pinv[i - 1]]  # the branch of each root of W[i], one point back
+            with np.errstate(divide="ignore", invalid="ignore"):
+                pred = W[i] + (W[i] - back) * ((t[i + 1] - t[i]) / (t[i] - t[i - 1]))
+            pred = np.where(np.isfinite(pred), pred, W[i])
+        p0 = np.abs(pred[:, None] - W[i + 1][None, :]).argmin(axis=1)
+        if np.unique(p0).size < p0.size:
+            p0 = _assign(W[i + 1], pred)
+        self.P[i], self.Pinv[i] = p0, np.argsort(p0)
+        self.perm[i] = True
 
     def _compute(self, i):
         W, P, Pinv = self.W, self.P, self.Pinv
@@ -156,7 +172,9 @@ class _Track:
                 u = u[ok]
                 p[u], ratio[u], step[u], perm[u] = pu[ok], 0.0, 0.0, True
                 self.loose[i[u]] = doubt[ok]
-        changed = np.any(p != P[i], axis=1) | (perm != self.perm[i])
+        # A new choice within a settled far-stable group does not propagate: whichever it is, the
+        # group's roots stay far-stable, and a mix of names is caught at the end (_mixed_names).
+        changed = np.any((p != P[i]) & (self.loose[i] == 0), axis=1) | (perm != self.perm[i])
         P[i], self.pred[i] = p, pred
         Pinv[i] = np.argsort(p, axis=1)
         self.ratio[i], self.step[i], self.sign[i], self.perm[i] = ratio, step, sign, perm
@@ -193,9 +211,12 @@ class _Track:
         for name in ("P", "Pinv", "pred", "ratio", "step", "sign", "perm", "fixed", "loose"):
             arr = getattr(self, name)
             setattr(self, name, np.insert(arr, pos, arr[steps], axis=0))
-        self.perm[steps + np.arange(steps.size)] = False
-        self.perm[steps + np.arange(steps.size) + 1] = False
         first = steps + np.arange(steps.size)
+        # Both halves are seeded like the first pass (their recomputation then starts from histories
+        # through the midpoints).
+        for i in first:
+            self._seed(i)
+            self._seed(i + 1)
         return np.concatenate([first, first + 1, first + 2, first + 3])
 
 
