@@ -55,6 +55,10 @@ def main() -> None:
         t_build = time.perf_counter() - t0
         mid = model.id
         A = model_state_matrix(ctx, tid, mid, FLIGHT)
+        # The bundled example as shipped (Roger's fit, each lag root once per mode).
+        roger, _, _ = create_model(ctx, tid, ModelCreate.model_validate(example_definition(st.row.id, wing, aero.id)))
+        assert run_once(ctx) == "succeeded"
+        A_roger = model_state_matrix(ctx, tid, roger.id, FLIGHT)
         rows = []
         with server(env) as base, httpx.Client(base_url=base, headers={"X-API-Key": key}, timeout=600) as c:
             rng = np.random.default_rng(1)
@@ -74,6 +78,14 @@ def main() -> None:
                 lat = [timed(url, {"variation": {"k_theta": float(k)}, "flight": FLIGHT, "method": method})[0] for k in ks[:n]]
                 q = np.quantile(lat, [0.5, 0.99]) * 1e3
                 rows.append([f"flutter ({method})", n, f"{q[0]:.1f}", f"{q[1]:.1f}", q[0]])
+            url = f"/v1/models/{roger.id}/flutter"
+            n = max(10, args.requests // 4)
+            timed(url, {"variation": {"k_theta": float(ks[0])}, "flight": FLIGHT})
+            lat = [timed(url, {"variation": {"k_theta": float(k)}, "flight": FLIGHT})[0] for k in ks[:n]]
+            q = np.quantile(lat, [0.5, 0.99]) * 1e3
+            rows.append([f"flutter, bundled example as shipped (Roger, {A_roger.shape[0]} states)", n, f"{q[0]:.1f}",
+                         f"{q[1]:.1f}", f"{q[0] / eigvals_ms(A_roger):.0f} (of its own {A_roger.shape[0]} x "
+                         f"{A_roger.shape[0]} eigvals)"])
             rl = [timed(f"/v1/models/{mid}/root-locus", {"flight": {**FLIGHT, "n_points": 200}})[0] for _ in range(10)]
             rows.append(["root locus (200 q points)", 10, f"{np.median(rl) * 1e3:.1f}", f"{np.max(rl) * 1e3:.1f}",
                          np.median(rl) * 1e3])
@@ -98,7 +110,7 @@ def main() -> None:
             p50_fm = float(rows[0][2]) / 1e3
         t_eig = eigvals_ms(A)
         for r in rows:
-            r[-1] = f"{r[-1] / t_eig:.0f}"
+            r[-1] = r[-1] if isinstance(r[-1], str) else f"{r[-1] / t_eig:.0f}"
 
         t_direct = direct_route(wing, float(ks[0]))
     print(table(f"Stability queries over HTTP (warm; example wing, 14 modes + 8 lag states; one eigvals of its "
