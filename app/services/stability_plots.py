@@ -58,9 +58,9 @@ def name_divergence(entry: CachedModel, vals: np.ndarray, damping: str, crossing
     """Divergence found on a lag-tracked (closed loop: also actuator- or controller-tracked) real root
     is reported on its structural branch; a closed-loop query's (``body.loop == "closed"``) from the
     null vector of its closed-loop matrix at ``q_D``."""
+    closed = body is not None and body.loop == "closed"
     for c in crossings:
         if c["type"] == "divergence" and c["branch"]["kind"] != "structural":
-            closed = body is not None and getattr(body, "loop", "open") == "closed"
             xi = _closed_loop_null_vector(entry, vals, body, c) if closed else None
             c["branch"] = divergence_branch(entry, vals, damping, c["dynamic_pressure"], matrices, xi)
 

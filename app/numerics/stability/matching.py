@@ -224,7 +224,7 @@ def _lagrange_rows(Tn: np.ndarray, Yn: np.ndarray, tt: np.ndarray) -> np.ndarray
     return out
 
 
-def _resolve_pairs(Y, T, nh, wb, tb, p, r_row, st, alt_col, _r=None):
+def _resolve_pairs(Y, T, nh, wb, tb, p, r_row, st, alt_col):
     """Assign close pairs of roots across a step from their symmetric functions, without new eigenvalues.
 
     Near a close approach (a branch point of ``lambda(q)`` just off the real
@@ -402,12 +402,12 @@ def _deep_stable(wa, wb, pred, p, sign, r, st, names=None):
             rows, cols = np.flatnonzero(root[:N] == g), np.flatnonzero(root[N:] == g)
             if rows.size != cols.size or (names is not None and np.ptp(names[e, rows]) > 0):
                 continue
-            a, c = linear_sum_assignment(D[np.ix_(rows, cols)])
+            Dg = D[np.ix_(rows, cols)]
+            a, c = linear_sum_assignment(Dg)
             pg = cols[c]
             # The largest move any assignment within the group implies, or (where the predictions
             # draw the group's paths well) how far its roots stray from them: the worst prediction
             # error of the assignment and of any root to its nearest prediction, with a margin.
-            Dg = D[np.ix_(rows, cols)]
             move = max(np.abs(wb[e, pg] - wa[e, rows[a]]).max(), np.abs(pred[e, rows] - wa[e, rows]).max(),
                        np.abs(wb[e, cols][None, :] - wa[e, rows][:, None]).min(axis=1).max())
             d = min(move, _STRAY * max(Dg[a, c].max(), Dg.min(axis=0).max()))

@@ -161,7 +161,7 @@ class _Track:
         # Without history (first pass) only the first step can be settled by pairs.
         e = np.flatnonzero(_unclear(ratio, step, sign, perm) & ((nh >= 2) | (i == 0)))
         if e.size:
-            pe, ok = _resolve_pairs(Y[e], T[e], nh[e], W[i[e] + 1], self.t[i[e] + 1], p[e], *(x[e] for x in det))
+            pe, ok = _resolve_pairs(Y[e], T[e], nh[e], W[i[e] + 1], self.t[i[e] + 1], p[e], *(x[e] for x in det[:3]))
             e, pe = e[ok], pe[ok]
             p[e], ratio[e], step[e], perm[e] = pe, 0.0, 0.0, True
         self.loose[i] = 0
@@ -350,7 +350,7 @@ def _chain(bt: _Batch, var, H, T, nh, qa, qb, wb, depth, dq_min, drop=None, name
     tb = bt.t(qb)
     e = np.flatnonzero(unclear)
     if e.size:
-        pe, ok = _resolve_pairs(H[e], T[e], nh[e], wb[e], tb[e], p[e], *(x[e] for x in det))
+        pe, ok = _resolve_pairs(H[e], T[e], nh[e], wb[e], tb[e], p[e], *(x[e] for x in det[:3]))
         e, pe = e[ok], pe[ok]
         p[e], unclear[e], perm[e] = pe, False, True
     e = np.flatnonzero(unclear)
