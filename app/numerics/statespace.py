@@ -232,6 +232,51 @@ def _assemble_paired_dq(GM, GB, GK, A0s, A1s, A2s, D, Es, R, q, c1, c2, vb, dc1,
     return A, dA
 
 
+def _affine_eq14(GM, GB, GK, A0s, A1s, A2s, D, Es, R, c2) -> np.ndarray:
+    """``K`` (4, N, N) with Eq. 14 ``A = K_0 + q K_q + c1 K_c1 + vb K_vb`` at a fixed ``c2`` (one case).
+
+    With ``M_bar = GM + c2 A2`` fixed (matched flight: ``c2 = rho b^2 / 2``),
+    ``A`` is affine in ``q, c1 = rho V b / 2`` and ``vb = V / b``: the
+    right-hand side ``[K_bar B_bar qD]`` splits by parts, each solved once,
+    so ``A`` and ``dA/dq`` then cost no solve per point
+    (:func:`_affine_matrix`, :func:`_affine_dq`).  Blocks as :func:`_assemble`.
+    """
+    n, m = GM.shape[-1], R.size
+    N = 2 * n + m
+    try:
+        M_inv = np.linalg.inv(GM + c2 * A2s)
+    except np.linalg.LinAlgError as exc:
+        raise ValueError("GM: M_bar = GM + q b^2/V^2 A2 is singular") from exc
+    Z, Zm = np.zeros((n, n)), np.zeros((n, m))
+    K = np.zeros((4, N, N))
+    K[0, :n, n:2 * n] = np.eye(n)
+    K[0, 2 * n:, n:2 * n] = Es
+    for i, rhs in enumerate(([GK, GB, Zm], [A0s, Z, D], [Z, A1s, Zm])):
+        K[i, n:2 * n, :] = -M_inv @ np.concatenate(rhs, axis=1)
+    K[3, 2 * n:, 2 * n:] = np.diag(R)
+    return K
+
+
+def _affine_matrix(K, q, c1, vb, c0=1.0):
+    """``c0 K_0 + q K_q + c1 K_c1 + vb K_vb`` (:func:`_affine_eq14`, closed loop: :func:`~.control.loop._affine_terms`).
+
+    Coefficients of shape ``bs`` broadcast against ``K``'s own batch
+    ``K.shape[:-3]``; the four terms are combined in one matrix product.
+    """
+    N = K.shape[-1]
+    parts = (c0, q, c1, vb)
+    c = np.empty(np.broadcast_shapes(*(np.shape(x) for x in parts)) + (4,))
+    for i, x in enumerate(parts):
+        c[..., i] = x
+    out = np.matmul(c[..., None, :], K.reshape(K.shape[:-2] + (N * N,)))
+    return out[..., 0, :].reshape(out.shape[:-2] + (N, N))
+
+
+def _affine_dq(K, dc1, dvb):
+    """``dA_cl/dq = K_q + c1' K_c1 + vb' K_vb`` along a sweep (``c1' = dc1/dq``, ``vb' = d(V/b)/dq``)."""
+    return _affine_matrix(K, 1.0, dc1, dvb, c0=0.0)
+
+
 def aeroelastic_state_matrix(GM, GB, GK, A0, A1, A2, D, E, R, q, V, b) -> np.ndarray:
     """System matrix ``A`` of the free aeroelastic equation, Eq. 14.
 

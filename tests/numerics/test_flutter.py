@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from app.numerics.stability import flutter_search, root_locus
+from app.numerics.stability import find_crossings, flutter_search, root_locus
 from app.numerics.rfa import fit_minimum_state
 from app.numerics.statespace import AeroelasticSystem, FlightConditions
 from app.numerics.theodorsen import typical_section_gaf, typical_section_model
@@ -536,3 +536,66 @@ def test_seed_from_a_basic_case_without_the_hump_still_finds_the_variations_hump
         fl = [c for c in flutter_search(variation, (0.0, 10.0), V=1.0, seed_grid=s).crossings if c.kind == "flutter"]
         assert [c.direction for c in fl] == ["destabilizing", "stabilizing"]
         np.testing.assert_allclose([c.q for c in fl], [q1, q2], rtol=1e-5)
+
+
+def test_roots_continued_one_by_one_equal_the_stacked_solves():
+    """Single-case searches continue their few roots one matrix at a time (LAPACK factorizations),
+    sweeps through numpy's stacked solves: the same iterations, so the same roots, eigenvectors and
+    derivatives to round-off (1e-12 relative), including a fallback where the prediction is off."""
+    from app.numerics.stability.crossing import _continue_root, _derivative, _newton
+    from app.numerics.stability.stacks import _Sweep
+
+    omega, A0, A1, A2, D, E, R = _aero_14()
+    sys_ = AeroelasticSystem(np.eye(omega.size), np.diag(0.04 * omega), np.diag(omega**2), A0, A1, A2, D, E, R,
+                             b=1.0)
+    sweep = _Sweep(sys_, None, 1.0)
+    q = np.array([50.0, 400.0, 2000.0])
+    A, dA = sweep.paired_d(None, q)
+    W = np.linalg.eigvals(A)
+    j = np.abs(W.imag - 2 * np.pi * np.array([[7.5], [14.0], [40.0]])).argmin(axis=1)
+    lam0 = W[np.arange(3), j]
+    # The third prediction is far off: one-by-one and stacked take the full eigensolution alike.
+    pred = lam0 * np.array([1 + 1e-3, 1 - 2e-4j, 1.3])
+    tol = np.array([1.0, 1.0, 1e-3 * abs(lam0[2])])
+    for x0, fresh in ((None, True), (np.ones((3, A.shape[-1])), False)):
+        l1, x1 = _continue_root(A, pred, x0, fresh, tol, each=True)
+        l2, x2 = _continue_root(A, pred, x0, fresh, tol, each=False)
+        np.testing.assert_allclose(l1, l2, rtol=1e-12)
+        phase = np.einsum("ei,ei->e", x2.conj(), x1)
+        np.testing.assert_allclose(np.abs(phase), 1.0, rtol=1e-10)
+        np.testing.assert_allclose(_derivative(A, dA, l1, x1, each=True), _derivative(A, dA, l2, x2, each=False),
+                                   rtol=1e-9)
+    # A whole Newton location, one by one against stacked.
+    flut = flutter_search(sys_, V_range=(1.0, 200.0), condition="matched", rho=1.0).crossings
+    assert flut
+    qa = np.array([0.97 * c.q for c in flut])
+    qb = np.array([1.03 * c.q for c in flut])
+    Wa, Wb = (np.linalg.eigvals(sweep.paired_d(None, x)[0]) for x in (qa, qb))
+    la = np.array([w[np.abs(w - c.eigenvalue).argmin()] for w, c in zip(Wa, flut)])
+    lb = np.array([w[np.abs(w - c.eigenvalue).argmin()] for w, c in zip(Wb, flut)])
+    r1 = _newton(sweep.paired_d, qa, qb, la, lb, 1e-9, each=True)
+    r2 = _newton(sweep.paired_d, qa, qb, la, lb, 1e-9, each=False)
+    np.testing.assert_allclose(r1[0], r2[0], rtol=1e-9)
+    np.testing.assert_allclose(r1[0], [c.q for c in flut], rtol=2e-6)
+    np.testing.assert_allclose(r1[1], r2[1], rtol=1e-9)
+
+
+def test_crossings_are_located_far_beyond_q_rtol():
+    """Newton on Re lambda converges quadratically when each trial root is at round-off: the last
+    correction is below q_rtol = 1e-6, so the error left is of order its square.  On a stiff model
+    (omega up to 2 pi 80 rad/s: sum|A| ~ 1e6 |lambda|) a root left at a residual of 1e-13 sum|A|
+    was 1e-7 off in relative terms, and the crossings then only 6e-8 from the reference; the
+    reference is the same search at q_rtol = 1e-12.  Tolerance: 1e-8 (measured 3e-10)."""
+    omega, A0, A1, A2, D, E, R = _aero_14()
+    rng = np.random.default_rng(3)
+    errs = []
+    for _ in range(12):
+        GK = np.diag(omega**2 * rng.uniform(0.7, 1.3, omega.size))
+        sys_ = AeroelasticSystem(np.eye(omega.size), np.diag(0.02 * omega), GK, A0, A1, A2, D, E, R, b=1.0)
+        kw = dict(V_range=(1.0, 200.0), condition="matched", rho=1.0)
+        ref = find_crossings(sys_, q_rtol=1e-12, **kw)[0]
+        got = find_crossings(sys_, **kw)[0]
+        assert [c.mode for c in got] == [c.mode for c in ref]
+        errs += [abs(a.q / b.q - 1) for a, b in zip(got, ref)]
+    assert len(errs) >= 30
+    assert max(errs) <= 1e-8

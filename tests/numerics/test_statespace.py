@@ -186,3 +186,13 @@ def test_state_matrix_derivative_along_the_flight_path(matched):
     np.testing.assert_allclose(A_[0], A, rtol=1e-13, atol=1e-13)
     # Central difference: truncation O(h^2) and round-off ~1e-16/h relative to |A|.
     np.testing.assert_allclose(dA[0], fd, rtol=1e-6, atol=1e-8 * np.abs(A).max())
+    if matched:
+        # With rho fixed, M_bar is too: A is affine in (q, c1, V/b), and so are the crossing
+        # locators' matrices (one solve per term instead of one per trial point).
+        from app.numerics.statespace import _affine_dq, _affine_eq14, _affine_matrix
+
+        K = _affine_eq14(GM, GB, GK, A0[:, :n], A1[:, :n], A2[:, :n], D, E[:, :n], R, c2)
+        np.testing.assert_allclose(_affine_matrix(K, q * one, c1 * one, V / b * one)[0], A,
+                                   rtol=1e-13, atol=1e-13 * np.abs(A).max())
+        np.testing.assert_allclose(_affine_dq(K, dc1 * one, dvb * one)[0], dA[0],
+                                   rtol=1e-12, atol=1e-13 * np.abs(dA).max())

@@ -368,7 +368,7 @@ def _root_near(A: np.ndarray, lam_pred: np.ndarray, x0: np.ndarray, sep: np.ndar
     unperturbed root's distance to its nearest neighbour) of the prediction
     is the nearest one, otherwise the full eigenvalue solution decides.
     """
-    lam, x, ok = _root_at(A, lam_pred, x0, True)
+    lam, x, ok = _root_at(A, lam_pred, x0, True, each=True)
     ok &= np.abs(lam - lam_pred) <= 0.25 * sep
     bad = np.flatnonzero(~ok)
     if bad.size:

@@ -55,7 +55,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..stability.path import _flight_coeffs
-from ..statespace import AeroelasticSystem, _real_array
+from ..statespace import AeroelasticSystem, _affine_dq, _affine_matrix, _real_array
 from .blocks import ControlLaw, _check_law, _check_sensors, _law_arrays, _stack_actuators
 
 
@@ -373,17 +373,6 @@ def _a0_shift(ctx, law, M_inv, dQ, N: int):
         out[..., Np:Nx, :Nx] += B_a @ (Dc @ y)
         out[..., Nx:, :Nx] = Bc @ y
     return out
-
-
-def _affine_matrix(K, q, c1, vb, c0=1.0):
-    """``c0 K_0 + q K_q + c1 K_c1 + vb K_vb`` (:func:`_affine_terms`), coefficients of shape ``bs``."""
-    e = lambda x: np.asarray(x)[..., None, None]  # noqa: E731
-    return e(c0) * K[..., 0, :, :] + e(q) * K[..., 1, :, :] + e(c1) * K[..., 2, :, :] + e(vb) * K[..., 3, :, :]
-
-
-def _affine_dq(K, dc1, dvb):
-    """``dA_cl/dq = K_q + c1' K_c1 + vb' K_vb`` along a sweep (``c1' = dc1/dq``, ``vb' = d(V/b)/dq``)."""
-    return _affine_matrix(K, 1.0, dc1, dvb, c0=0.0)
 
 
 def open_loop_system(system, q, V, actuators, sensors, *, M_cb=None):

@@ -7,6 +7,7 @@ eigenvectors, ``dA/dq`` of Eq. 14), bisection off an undamped axis, single-root 
 from __future__ import annotations
 
 import numpy as np
+from scipy.linalg import lapack
 
 from .matching import _sign
 from .results import Crossing
@@ -21,25 +22,41 @@ def _unit(x: np.ndarray) -> np.ndarray:
     return x / np.maximum(np.linalg.norm(x, axis=-1, keepdims=True), 1e-300)
 
 
-def _root_at(A: np.ndarray, lam_pred: np.ndarray, x0: np.ndarray | None, fresh: bool):
+_getrf, _getrs = lapack.zgetrf, lapack.zgetrs
+#: Rayleigh-quotient iterations stop at this residual ``|A x - lam x| / sum|A|``, or where one no
+#: longer divides it by 10 (the round-off floor).  ``sum|A|`` of an FM model's Eq. 14 matrix is
+#: ~1e6 |lam| (stiffness rows ~ omega^2), so a looser stop leaves roots 1e-7 off in relative terms:
+#: noise of the order of ``q_rtol`` on ``Re lambda`` that the Newton iterations then chase.
+_RES_TOL = 1e-15
+
+
+def _root_at(A: np.ndarray, lam_pred: np.ndarray, x0: np.ndarray | None, fresh: bool, each: bool = False):
     """Continue one root per matrix: the eigenpair of ``A[e]`` nearest ``lam_pred[e]``.
 
     Shifted inverse iteration at the predicted root (which picks the root
-    nearest the prediction), then Rayleigh-quotient iterations.  Returns
+    nearest the prediction), then Rayleigh-quotient iterations to round-off
+    (``_RES_TOL``).  Returns
     ``lam, x, ok``; ``ok`` is False where the residual did not reach round-off
     or the root moved further than its prediction allows, and the caller then
-    falls back to a full eigenvalue solution.
+    falls back to a full eigenvalue solution.  ``each``: one matrix at a
+    time (:func:`_root_at_each`; the same iterations without the per-call
+    cost of numpy's stacked solves, for the few roots of a single-case
+    search).  Sweeps keep the stacked solves whatever their size, so a sweep
+    split into parts gives the bits of the whole.
     """
     E, N = A.shape[0], A.shape[-1]
-    Ac = A.astype(complex)
-    eye = np.eye(N)
     nrm = np.maximum(np.abs(A).sum(axis=(1, 2)), 1e-300)
     # A shift exactly on an eigenvalue would make the solve singular.
     sig = lam_pred + (1e-10 * nrm) * (1 + 1j)
     x = np.ones((E, N), complex) / np.sqrt(N) if x0 is None else _unit(x0.astype(complex))
     n_fixed = 3 if (fresh or x0 is None) else 1
+    if each:
+        return _root_at_each(A, sig, x, nrm, n_fixed)
+    Ac = A.astype(complex)
+    eye = np.eye(N)
     lam = sig.copy()
     res = np.full(E, np.inf)
+    prev = res.copy()
     act = np.arange(E)
     for it in range(n_fixed + 4):
         try:
@@ -52,11 +69,50 @@ def _root_at(A: np.ndarray, lam_pred: np.ndarray, x0: np.ndarray | None, fresh: 
         x[act], lam[act] = xa, la
         res[act] = np.linalg.norm(Ax - la[:, None] * xa, axis=1) / nrm[act]
         if it + 1 >= n_fixed:
-            act = act[res[act] >= 1e-13]
+            act = act[(res[act] >= _RES_TOL) & (res[act] <= 0.1 * prev[act])]
             if act.size == 0:
                 break
+            prev[act] = res[act]
             sig[act] = lam[act] + (1e-14 * nrm[act]) * (1 + 1j)
     ok = np.isfinite(lam) & (res < 1e-11)
+    return lam, x, ok
+
+
+def _shifted_lu(a: np.ndarray, sig: complex):
+    """LU factors of ``a - sig I`` (LAPACK ``zgetrf``), or None where a pivot is exactly zero."""
+    m = np.array(a, dtype=complex, order="F")
+    m.flat[:: a.shape[0] + 1] -= sig
+    lu, piv, info = _getrf(m, overwrite_a=True)
+    return None if info != 0 else (lu, piv)
+
+
+def _root_at_each(A, sig, x, nrm, n_fixed):
+    """:func:`_root_at` one matrix at a time (arguments prepared there): ``lam, x, ok``."""
+    E = A.shape[0]
+    lam = sig.copy()
+    ok = np.zeros(E, bool)
+    for e in range(E):
+        a = A[e]
+        s = complex(sig[e])
+        xe = x[e]
+        res = prev = np.inf
+        f = _shifted_lu(a, s)
+        for it in range(n_fixed + 4):
+            if f is None:
+                break
+            y = _getrs(*f, xe)[0]
+            xe = y / max(np.linalg.norm(y), 1e-300)
+            Ax = a @ xe
+            la = np.vdot(xe, Ax)
+            res = np.linalg.norm(Ax - la * xe) / nrm[e]
+            lam[e] = la
+            if it + 1 >= n_fixed:
+                if res < _RES_TOL or res > 0.1 * prev:
+                    break
+                prev = res
+                f = _shifted_lu(a, la + (1e-14 * nrm[e]) * (1 + 1j))
+        x[e] = xe
+        ok[e] = f is not None and np.isfinite(lam[e]) and res < 1e-11
     return lam, x, ok
 
 
@@ -68,9 +124,9 @@ def _root_by_eigvals(A, lam_pred):
     return w[e, j], _unit(v[e, :, j])
 
 
-def _continue_root(A, lam_pred, x0, fresh, tol_move):
+def _continue_root(A, lam_pred, x0, fresh, tol_move, each=False):
     """Root of ``A[e]`` nearest ``lam_pred[e]`` with its right eigenvector; see :func:`_root_at`."""
-    lam, x, ok = _root_at(A, lam_pred, x0, fresh)
+    lam, x, ok = _root_at(A, lam_pred, x0, fresh, each)
     ok &= np.abs(lam - lam_pred) <= tol_move
     if not np.all(ok):
         bad = np.flatnonzero(~ok)
@@ -81,16 +137,24 @@ def _continue_root(A, lam_pred, x0, fresh, tol_move):
     return lam, x
 
 
-def _continue(mats, idx, q, lam_pred, x0, fresh, tol_move):
+def _continue(mats, idx, q, lam_pred, x0, fresh, tol_move, each=False):
     """Root nearest ``lam_pred`` of the Eq. 14 matrices ``mats(idx, q)``; see :func:`_root_at`."""
-    return _continue_root(mats(idx, q), lam_pred, x0, fresh, tol_move)
+    return _continue_root(mats(idx, q), lam_pred, x0, fresh, tol_move, each)
 
 
-def _left_vector(A, lam, x):
+def _left_vector(A, lam, x, each=False):
     """Left eigenvectors ``u`` (``u^H A = lam u^H``) by one inverse iteration at the converged root."""
     N = A.shape[-1]
     nrm = np.maximum(np.abs(A).sum(axis=(1, 2)), 1e-300)
     sig = lam + (1e-13 * nrm) * (1 + 1j)
+    if each:
+        u = np.empty(x.shape, complex)
+        for e in range(A.shape[0]):
+            f = _shifted_lu(A[e], complex(sig[e]))
+            if f is None:
+                return None
+            u[e] = _getrs(*f, x[e], trans=2)[0]
+        return _unit(u)
     AH = np.conj(np.swapaxes(A, -1, -2)).astype(complex) - np.conj(sig)[:, None, None] * np.eye(N)
     try:
         u = np.linalg.solve(AH, x[:, :, None])[:, :, 0]
@@ -99,9 +163,9 @@ def _left_vector(A, lam, x):
     return _unit(u)
 
 
-def _derivative(A, dA, lam, x):
+def _derivative(A, dA, lam, x, each=False):
     """``d lambda / dq = u^H A' x / u^H x`` (first-order eigenvalue perturbation); NaN where defective."""
-    u = _left_vector(A, lam, x)
+    u = _left_vector(A, lam, x, each)
     if u is None:
         return np.full(lam.shape, np.nan + 0j)
     den = np.einsum("ei,ei->e", u.conj(), x)
@@ -113,7 +177,7 @@ def _derivative(A, dA, lam, x):
     return d
 
 
-def _newton(mats_d, qa, qb, la, lb, q_rtol, max_iter=40):
+def _newton(mats_d, qa, qb, la, lb, q_rtol, max_iter=40, each=False):
     """Locate ``Re lambda(q) = 0`` on tracked branches bracketed by ``(qa, la), (qb, lb)``, all at once.
 
     Safeguarded Newton iterations on ``f(q) = Re lambda(q)`` with the exact
@@ -125,7 +189,7 @@ def _newton(mats_d, qa, qb, la, lb, q_rtol, max_iter=40):
     below ``q_rtol / 2`` relative; quadratic convergence makes the final
     error far smaller.  ``mats_d(idx, q)`` returns the matrices and their
     ``q``-derivatives of events ``idx``.  Returns ``q_c, lambda_c, x_c,
-    slope_c`` (``d Re lambda / dq``).
+    slope_c`` (``d Re lambda / dq``); ``each`` as in :func:`_root_at`.
     """
     E = qa.size
     lo, hi = qa.astype(float).copy(), qb.astype(float).copy()
@@ -152,9 +216,9 @@ def _newton(mats_d, qa, qb, la, lb, q_rtol, max_iter=40):
             x_c = np.zeros((E, A.shape[-1]), complex)
         x0 = None if fresh else x_c[act]
         tol = tol0[act] if fresh else tol_next[act] + 1e-300
-        lam, xa = _continue_root(A, pred[act], x0, fresh, tol)
+        lam, xa = _continue_root(A, pred[act], x0, fresh, tol, each)
         fresh = False
-        d = _derivative(A, dA, lam, xa)
+        d = _derivative(A, dA, lam, xa, each)
         # A real branch stays real: drop the round-off imaginary part of its derivative.
         d = np.where(real_br[act], d.real, d)
         f = lam.real
@@ -202,13 +266,14 @@ def _newton(mats_d, qa, qb, la, lb, q_rtol, max_iter=40):
     return qc, lam_c, x_c, slope
 
 
-def _refine(mats, N, qa, qb, la, lb, axis, floor, q_rtol, max_iter=100):
+def _refine(mats, N, qa, qb, la, lb, axis, floor, q_rtol, max_iter=100, each=False):
     """Bisection of the predicate ``Re lambda > floor`` for axis events (an undamped branch leaving ``Re = 0``).
 
     ``qa < qb`` bracket each event, ``la, lb`` are the branch roots there;
     the branch sits on ``Re = 0`` at one end, e.g. an undamped coalescence
     where ``Re`` grows like ``sqrt(q - q_c)``, so no derivative exists at the
-    crossing.  Stops at ``|dq| / q <= q_rtol / 2``.  Returns ``q_c, lambda, x``.
+    crossing.  Stops at ``|dq| / q <= q_rtol / 2``.  Returns ``q_c, lambda, x``;
+    ``each`` as in :func:`_root_at`.
     """
     E = qa.size
     lo, hi = qa.astype(float).copy(), qb.astype(float).copy()
@@ -228,7 +293,7 @@ def _refine(mats, N, qa, qb, la, lb, axis, floor, q_rtol, max_iter=100):
         x0 = Xhi[act]
         have = have_hi[act] | have_lo[act]
         tol_move = 0.5 * np.abs(lhi[act] - llo[act]) + 1e-6 * np.abs(pred) + 1e-300
-        lam, x = _continue(mats, act, qt, pred, x0, fresh=not np.all(have), tol_move=tol_move)
+        lam, x = _continue(mats, act, qt, pred, x0, fresh=not np.all(have), tol_move=tol_move, each=each)
         go_hi = (lam.real > floor[act]) == unstable_hi[act]
         ih, il = act[go_hi], act[~go_hi]
         hi[ih], lhi[ih], Xhi[ih], have_hi[ih] = qt[go_hi], lam[go_hi], x[go_hi], True
@@ -242,7 +307,7 @@ def _refine(mats, N, qa, qb, la, lb, axis, floor, q_rtol, max_iter=100):
     miss = np.flatnonzero(~have_c)
     if miss.size:
         tol_move = 1e-6 * np.abs(lam_c[miss]) + 1e-300
-        lam_c[miss], x_c[miss] = _continue(mats, miss, qc[miss], lam_c[miss], None, True, tol_move)
+        lam_c[miss], x_c[miss] = _continue(mats, miss, qc[miss], lam_c[miss], None, True, tol_move, each)
     return qc, lam_c, x_c
 
 
@@ -250,8 +315,8 @@ def _slope(sweep, qc, lam) -> float:
     """``d Re(lambda)/dq`` at ``qc`` from left/right eigenvectors and the exact ``dA/dq``."""
     A, dA = sweep.paired_d(None, np.array([qc]))
     lam_a = np.array([lam], complex)
-    lam_r, x = _continue_root(A, lam_a, None, True, 1e-6 * np.abs(lam_a) + 1e-300)
-    return float(_derivative(A, dA, lam_r, x)[0].real)
+    lam_r, x = _continue_root(A, lam_a, None, True, 1e-6 * np.abs(lam_a) + 1e-300, each=True)
+    return float(_derivative(A, dA, lam_r, x, each=True)[0].real)
 
 
 def _classify(lam: complex, scale: float) -> str:
@@ -344,12 +409,12 @@ def _crossings_on_locus(sweep, locus, W, idx, q_lo, q_hi, q_rtol):
     if sg:
         qa, qb, la, lb = (np.array(c) for c in zip(*sg))
         qc_s, lam_s, vec_s, slope_s = _newton(sweep.paired_d, qa.astype(float), qb.astype(float),
-                                              la.astype(complex), lb.astype(complex), q_rtol)
+                                              la.astype(complex), lb.astype(complex), q_rtol, each=True)
     if ax:
         qa, qb, la, lb, axis, fl = (np.array(c) for c in zip(*ax))
         qc_a, lam_a, vec_a = _refine(sweep.paired, sweep.N, qa.astype(float), qb.astype(float),
                                      la.astype(complex), lb.astype(complex), axis.astype(bool),
-                                     fl.astype(float), q_rtol)
+                                     fl.astype(float), q_rtol, each=True)
     found = []
     for i0, i1, j, up, how, r in events:
         if how == "sign":
@@ -359,7 +424,7 @@ def _crossings_on_locus(sweep, locus, W, idx, q_lo, q_hi, q_rtol):
         else:
             qc, lam = float(q[r]), complex(locus.roots[r, j])
             lam_r, vec = _continue_root(sweep.paired(None, np.array([qc])), np.array([lam]), None, True,
-                                        np.array([1e-6 * abs(lam) + 1e-300]))
+                                        np.array([1e-6 * abs(lam) + 1e-300]), each=True)
             vec, slope = vec[0], None
         if qc < q_lo or qc > q_hi:
             continue

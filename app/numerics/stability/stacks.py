@@ -14,6 +14,9 @@ import numpy as np
 from ..statespace import (
     AeroelasticSystem,
     _aero,
+    _affine_dq,
+    _affine_eq14,
+    _affine_matrix,
     _assemble,
     _assemble_paired,
     _assemble_paired_dq,
@@ -32,6 +35,8 @@ class _Sweep(_FlightPath):
     V_fixed: float | None
     rho: float | None
     n_eig: int = field(default=0)
+    #: Matched flight: Eq. 14's affine terms (:func:`~app.numerics.statespace._affine_eq14`), formed on first use.
+    _K: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
     method: ClassVar[str] = "state-space"
 
     @property
@@ -74,13 +79,19 @@ class _Sweep(_FlightPath):
         q = np.atleast_1d(np.asarray(q, dtype=float))
         V = self.V(q)
         b = sys_.b
+        if self.rho is not None:
+            if self._K is None:
+                self._K = _affine_eq14(sys_.GM, sys_.GB, sys_.GK, sys_.A0[:, :n], sys_.A1[:, :n], sys_.A2[:, :n],
+                                       sys_.D, sys_.E[:, :n], sys_.R, 0.5 * self.rho * b * b)
+            c1, _c2, vb = _flight_coeffs(self.rho, b, q, V)
+            d1, _d2, dv = _dcoeffs(self.rho, b, V)
+            return _affine_matrix(self._K, q, c1, vb), _affine_dq(self._K, d1, dv)
         shp = (q.size, n, n)
         return _assemble_paired_dq(
             np.broadcast_to(sys_.GM, shp), np.broadcast_to(sys_.GB, shp), np.broadcast_to(sys_.GK, shp),
             sys_.A0[:, :n], sys_.A1[:, :n], sys_.A2[:, :n], sys_.D, sys_.E[:, :n], sys_.R,
             q, *_flight_coeffs(self.rho, b, q, V), *_dcoeffs(self.rho, b, V),
         )
-
 
 def _sweep_from_args(system, condition, V, rho) -> _Sweep:
     if not isinstance(system, AeroelasticSystem):
