@@ -1,6 +1,9 @@
 """Stability queries over HTTP, warm: flutter p50/p99, root locus, sweeps, p-k vs state space,
 and the FM query against the direct full-order route.
 
+The flutter query is also timed as a service call in this process (no HTTP, no JSON), beside the
+HTTP floor of its route (a request refused with 422 before any search), so the two costs show apart.
+
     python benchmarks/bench_stability.py [--requests 200]
 
 The example wing+store model (14 FM modes + 8 Minimum-State lag states) is
@@ -78,6 +81,30 @@ def main() -> None:
                 lat = [timed(url, {"variation": {"k_theta": float(k)}, "flight": FLIGHT, "method": method})[0] for k in ks[:n]]
                 q = np.quantile(lat, [0.5, 0.99]) * 1e3
                 rows.append([f"flutter ({method})", n, f"{q[0]:.1f}", f"{q[1]:.1f}", q[0]])
+            # What the HTTP layer and the search cost apart: the same queries through the service
+            # call in this process (no HTTP, no JSON), and the round trip of a request that computes nothing.
+            from app.schemas.stability import FlutterQuery
+            from app.services.stability import flutter as flutter_call
+
+            fq = [FlutterQuery.model_validate({"variation": {"k_theta": float(k)}, "flight": FLIGHT}) for k in ks]
+            flutter_call(ctx, tid, mid, fq[0])
+            with threadpool_limits(1):
+                lat = []
+                for body in fq:
+                    t = time.perf_counter()
+                    flutter_call(ctx, tid, mid, body)
+                    lat.append(time.perf_counter() - t)
+            q = np.quantile(lat, [0.5, 0.99]) * 1e3
+            rows.append(["flutter (state_space), service call in process", len(fq), f"{q[0]:.1f}", f"{q[1]:.1f}", q[0]])
+            lat = []
+            for _ in range(args.requests):
+                t = time.perf_counter()
+                r = c.post(f"/v1/models/{mid}/flutter", json={"flight": FLIGHT, "q_rtol": -1.0})
+                lat.append(time.perf_counter() - t)
+                assert r.status_code == 422
+            q = np.quantile(lat, [0.5, 0.99]) * 1e3
+            rows.append(["HTTP floor: the same route refused (422 on q_rtol; key, body, no search)", args.requests,
+                         f"{q[0]:.1f}", f"{q[1]:.1f}", q[0]])
             url = f"/v1/models/{roger.id}/flutter"
             n = max(10, args.requests // 4)
             timed(url, {"variation": {"k_theta": float(ks[0])}, "flight": FLIGHT})
