@@ -23,11 +23,17 @@ def _unit(x: np.ndarray) -> np.ndarray:
 
 
 _getrf, _getrs = lapack.zgetrf, lapack.zgetrs
-#: Rayleigh-quotient iterations stop at this residual ``|A x - lam x| / sum|A|``, or where one no
-#: longer divides it by 10 (the round-off floor).  ``sum|A|`` of an FM model's Eq. 14 matrix is
+#: Rayleigh-quotient iterations stop at this residual ``|A x - lam x| / sum|A|``, or at their
+#: round-off floor (:func:`_stalled`).  ``sum|A|`` of an FM model's Eq. 14 matrix is
 #: ~1e6 |lam| (stiffness rows ~ omega^2), so a looser stop leaves roots 1e-7 off in relative terms:
 #: noise of the order of ``q_rtol`` on ``Re lambda`` that the Newton iterations then chase.
 _RES_TOL = 1e-15
+
+
+def _stalled(res, prev):
+    """Rayleigh-quotient iterations at their round-off floor: the residual no longer falls tenfold, and is
+    below ``1e-13 sum|A|`` already (a root converging slowly, near a coalescence, goes on iterating)."""
+    return (res < 1e-13) & (res > 0.1 * prev)
 
 
 def _root_at(A: np.ndarray, lam_pred: np.ndarray, x0: np.ndarray | None, fresh: bool, each: bool = False):
@@ -69,7 +75,7 @@ def _root_at(A: np.ndarray, lam_pred: np.ndarray, x0: np.ndarray | None, fresh: 
         x[act], lam[act] = xa, la
         res[act] = np.linalg.norm(Ax - la[:, None] * xa, axis=1) / nrm[act]
         if it + 1 >= n_fixed:
-            act = act[(res[act] >= _RES_TOL) & (res[act] <= 0.1 * prev[act])]
+            act = act[(res[act] >= _RES_TOL) & ~_stalled(res[act], prev[act])]
             if act.size == 0:
                 break
             prev[act] = res[act]
@@ -107,7 +113,7 @@ def _root_at_each(A, sig, x, nrm, n_fixed):
             res = np.linalg.norm(Ax - la * xe) / nrm[e]
             lam[e] = la
             if it + 1 >= n_fixed:
-                if res < _RES_TOL or res > 0.1 * prev:
+                if res < _RES_TOL or _stalled(res, prev):
                     break
                 prev = res
                 f = _shifted_lu(a, la + (1e-14 * nrm[e]) * (1 + 1j))
