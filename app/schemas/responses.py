@@ -228,10 +228,13 @@ class CrossingBranch(_Out):
 class CrossingEstimate(_Out):
     """Estimated relative error of a crossing: FM structural residual plus the RFA mismatch at k_F."""
 
-    q_relative: Num = Field(..., description="Estimated |Δq| / q (null: no estimate could be formed).")
-    omega_relative: Num = Field(..., description="Estimated |Δω| / ω.")
-    structural: Num = Field(..., description="Signed share from the FM modes' structural residual.")
-    aerodynamic: Num = Field(..., description="Signed share from the rational fit's mismatch with the table at k.")
+    q_relative: Num = Field(..., description="Estimated |q - q_true| / q_true: |structural| + |aerodynamic| "
+                                             "(null: no estimate could be formed).")
+    omega_relative: Num = Field(..., description="Estimated |ω - ω_true| / ω_true, formed the same way.")
+    structural: Num = Field(..., description="Signed share (q - q_true) / q_true from the FM modes' structural "
+                                             "residual: negative where it puts the answer low.")
+    aerodynamic: Num = Field(..., description="Signed share (q - q_true) / q_true from the rational fit's mismatch "
+                                              "with the table at k: negative where it puts the answer low.")
     threshold: float
     flagged: bool = Field(..., description="q_relative above threshold or unknown.")
 

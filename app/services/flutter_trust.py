@@ -243,8 +243,17 @@ def estimate_warnings(flutter: dict | None, divergence: dict | None, *, full_ord
         else:
             out.append(f"{name}: estimated error of q {100 * est['q_relative']:.2g} % exceeds the threshold "
                        f"{100 * est['threshold']:.2g} % (structural {_pct(est['structural'])}, aerodynamic "
-                       f"{_pct(est['aerodynamic'])})")
+                       f"{_pct(est['aerodynamic'])}{_direction(est)})")
     return out
+
+
+def _direction(est: dict) -> str:
+    """Where the signed parts, ``(q - q_true) / q_true``, put the answer: ``"; this q is likely low"``, or ``""``."""
+    parts = [est[k] for k in ("structural", "aerodynamic") if est[k] is not None]
+    s = sum(parts)
+    if not parts or s == 0.0:
+        return ""
+    return f"; signed as q - q_true, so this q is likely {'low' if s < 0 else 'high'} by about {100 * abs(s):.2g} %"
 
 
 def _pct(x: float | None) -> str:

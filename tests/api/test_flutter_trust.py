@@ -41,11 +41,17 @@ def test_flutter_error_estimate_against_direct_solutions(client, aero_model):  #
         if abs(actual) > 5e-4:
             checked += 1
             assert abs(actual) / 3 <= est <= 3 * abs(actual), (ratio, actual, f["error_estimate"])
+            # The signed parts are (q - q_true) / q_true: their sum has the sign of the actual error.
+            signed = f["error_estimate"]["structural"] + f["error_estimate"]["aerodynamic"]
+            assert signed * actual > 0, (ratio, actual, f["error_estimate"])
     assert checked >= 2  # measured: 0.72 % and 0.44 % at 3 % and 10 % of the nominal spring
     # A tighter threshold flags the same answer; estimates can be switched off.
     tight = _flutter(client, mid, variation={"k_theta": 0.03 * wing.k_theta}, error_threshold=1e-4)
     assert tight["flutter"]["error_estimate"]["flagged"] is True
-    assert any(w.startswith("flutter: estimated error of q") for w in tight["warnings"])
+    warn = [w for w in tight["warnings"] if w.startswith("flutter: estimated error of q")]
+    assert len(warn) == 1
+    e = tight["flutter"]["error_estimate"]
+    assert f"likely {'low' if e['structural'] + e['aerodynamic'] < 0 else 'high'} by about" in warn[0]
     assert not any(w.startswith("flutter:") for w in _flutter(client, mid, variation={"k_theta": kt})["warnings"])
     plain = _flutter(client, mid, estimates=False)
     assert "error_estimate" not in plain["flutter"] and "sensitivities" not in plain["flutter"]
