@@ -273,7 +273,7 @@ def _affine_matrix(K, q, c1, vb, c0=1.0):
 
 
 def _affine_dq(K, dc1, dvb):
-    """``dA_cl/dq = K_q + c1' K_c1 + vb' K_vb`` along a sweep (``c1' = dc1/dq``, ``vb' = d(V/b)/dq``)."""
+    """``dA/dq = K_q + c1' K_c1 + vb' K_vb`` along a sweep (``c1' = dc1/dq``, ``vb' = d(V/b)/dq``)."""
     return _affine_matrix(K, 1.0, dc1, dvb, c0=0.0)
 
 

@@ -35,7 +35,7 @@ class _Sweep(_FlightPath):
     V_fixed: float | None
     rho: float | None
     n_eig: int = field(default=0)
-    #: Matched flight: Eq. 14's affine terms (:func:`~app.numerics.statespace._affine_eq14`), formed on first use.
+    #: Matched flight: Eq. 14's affine terms, formed on first use (:meth:`_affine`).
     _K: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
     method: ClassVar[str] = "state-space"
 
@@ -61,7 +61,18 @@ class _Sweep(_FlightPath):
 
     def matrices(self, q) -> np.ndarray:
         q = np.atleast_1d(np.asarray(q, dtype=float))
+        if self.rho is not None:
+            c1, _c2, vb = _flight_coeffs(self.rho, self.system.b, q, self.V(q))
+            return _affine_matrix(self._affine(), q, c1, vb)
         return self.system._stack(q, self.V(q), self.rho)
+
+    def _affine(self) -> np.ndarray:
+        """Matched flight: Eq. 14's affine terms (:func:`~app.numerics.statespace._affine_eq14`), formed once."""
+        if self._K is None:
+            s, n = self.system, self.system.n
+            self._K = _affine_eq14(s.GM, s.GB, s.GK, s.A0[:, :n], s.A1[:, :n], s.A2[:, :n], s.D, s.E[:, :n], s.R,
+                                   0.5 * self.rho * s.b * s.b)
+        return self._K
 
     def eigvals(self, q):
         A = self.matrices(q)
@@ -80,18 +91,17 @@ class _Sweep(_FlightPath):
         V = self.V(q)
         b = sys_.b
         if self.rho is not None:
-            if self._K is None:
-                self._K = _affine_eq14(sys_.GM, sys_.GB, sys_.GK, sys_.A0[:, :n], sys_.A1[:, :n], sys_.A2[:, :n],
-                                       sys_.D, sys_.E[:, :n], sys_.R, 0.5 * self.rho * b * b)
+            K = self._affine()
             c1, _c2, vb = _flight_coeffs(self.rho, b, q, V)
             d1, _d2, dv = _dcoeffs(self.rho, b, V)
-            return _affine_matrix(self._K, q, c1, vb), _affine_dq(self._K, d1, dv)
+            return _affine_matrix(K, q, c1, vb), _affine_dq(K, d1, dv)
         shp = (q.size, n, n)
         return _assemble_paired_dq(
             np.broadcast_to(sys_.GM, shp), np.broadcast_to(sys_.GB, shp), np.broadcast_to(sys_.GK, shp),
             sys_.A0[:, :n], sys_.A1[:, :n], sys_.A2[:, :n], sys_.D, sys_.E[:, :n], sys_.R,
             q, *_flight_coeffs(self.rho, b, q, V), *_dcoeffs(self.rho, b, V),
         )
+
 
 def _sweep_from_args(system, condition, V, rho) -> _Sweep:
     if not isinstance(system, AeroelasticSystem):
