@@ -61,13 +61,12 @@ class _Sweep(_FlightPath):
 
     def matrices(self, q) -> np.ndarray:
         q = np.atleast_1d(np.asarray(q, dtype=float))
-        if self.rho is not None:
-            c1, _c2, vb = _flight_coeffs(self.rho, self.system.b, q, self.V(q))
-            return _affine_matrix(self._affine(), q, c1, vb)
         return self.system._stack(q, self.V(q), self.rho)
 
     def _affine(self) -> np.ndarray:
-        """Matched flight: Eq. 14's affine terms (:func:`~app.numerics.statespace._affine_eq14`), formed once."""
+        """Matched flight: Eq. 14's affine terms (:func:`~app.numerics.statespace._affine_eq14`), formed once,
+        for the crossing locators' trial points (the grid keeps :meth:`AeroelasticSystem._stack`, so the
+        tracked loci, and the unresolved steps they report, are those of a plain assembly)."""
         if self._K is None:
             s, n = self.system, self.system.n
             self._K = _affine_eq14(s.GM, s.GB, s.GK, s.A0[:, :n], s.A1[:, :n], s.A2[:, :n], s.D, s.E[:, :n], s.R,
