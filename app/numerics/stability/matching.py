@@ -116,23 +116,10 @@ def _step_match(wa, wb, pred, sep_a, sep_b, rep_a, rep_b):
     alt = np.minimum(alt_row, alt_col)
     with np.errstate(divide="ignore", invalid="ignore"):
         r = np.where(alt > 0.0, best / alt, np.where(best > 0.0, np.inf, 0.0))
-    # Real roots cannot pass each other without colliding, and a collision's pair returns
-    # to the axis in the same order (the upper member is the larger real root).  So where
-    # the moving real roots at both ends are equally many and no complex root is matched
-    # to a real one (no pair left or reached the axis), the real roots are matched in
-    # their order along the axis, for certain.
+    # Moving real roots in their order along the axis, where that is certain.
     real_a = moving & (np.abs(wa.imag) <= tol[:, None])
     real_b = ~still_c & (np.abs(wb.imag) <= tol[:, None])
-    n_real = real_a.sum(axis=1)
-    to_real = np.take_along_axis(real_b, p, axis=1)
-    ordered = (n_real == real_b.sum(axis=1)) & ~np.any(~real_a & moving & to_real, axis=1) & (n_real > 0)
-    e = np.flatnonzero(ordered)
-    if e.size:
-        ka = np.argsort(np.where(real_a[e], wa[e].real, np.inf), axis=1, kind="stable")
-        kb = np.argsort(np.where(real_b[e], wb[e].real, np.inf), axis=1, kind="stable")
-        rank = np.argsort(ka, axis=1)  # position of each root of wa along the axis
-        by_order = np.take_along_axis(kb, rank, axis=1)
-        p[e] = np.where(real_a[e], by_order, p[e])
+    ordered = _order_real(wa, wb, p, real_a, real_b, moving)
     perm = np.all(np.sort(p, axis=1) == rr, axis=1)
     wbp = np.take_along_axis(wb, p, axis=1)
     sure = still_r | (ordered[:, None] & real_a)
@@ -156,6 +143,29 @@ def _step_match(wa, wb, pred, sep_a, sep_b, rep_a, rep_b):
     with np.errstate(divide="ignore", invalid="ignore"):
         r_row = np.where(sure, 0.0, np.where(alt_row > 0.0, best / alt_row, np.inf))
     return p, ratio, step, sign, perm, (r_row, st, alt_arg, r)
+
+
+def _order_real(wa, wb, p, real_a, real_b, moving) -> np.ndarray:
+    """Match the real roots ``real_a`` of ``wa`` to the real roots ``real_b`` of ``wb`` in their order
+    along the axis, in place in ``p`` (E, N), where that is certain; returns the rows where it was.
+
+    Real roots cannot pass each other without colliding, and a collision's pair
+    returns to the axis in the same order (the upper member is the larger real
+    root).  So where both ends hold equally many such roots and no complex
+    ``moving`` root of ``wa`` is matched to a real one (no pair left or
+    reached the axis), the order along the axis is the assignment.
+    """
+    n_real = real_a.sum(axis=1)
+    to_real = np.take_along_axis(real_b, p, axis=1)
+    ordered = (n_real == real_b.sum(axis=1)) & ~np.any(~real_a & moving & to_real, axis=1) & (n_real > 0)
+    e = np.flatnonzero(ordered)
+    if e.size:
+        ka = np.argsort(np.where(real_a[e], wa[e].real, np.inf), axis=1, kind="stable")
+        kb = np.argsort(np.where(real_b[e], wb[e].real, np.inf), axis=1, kind="stable")
+        rank = np.argsort(ka, axis=1)  # position of each root of wa along the axis
+        by_order = np.take_along_axis(kb, rank, axis=1)
+        p[e] = np.where(real_a[e], by_order, p[e])
+    return ordered
 
 
 def _match_repeated(wa, wb, pred, D, tol):

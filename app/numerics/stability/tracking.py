@@ -63,6 +63,14 @@ def _without(w: np.ndarray, drop: np.ndarray) -> np.ndarray:
     return w[~gone].reshape(w.shape[:-1] + (w.shape[-1] - drop.shape[-1],))
 
 
+def _real_roots(W: np.ndarray):
+    """Per point of ``W`` (n, N): its real roots, their number and order along the axis, and its
+    coincidence tolerance (what the seeds take from :func:`~.matching._step_match`'s rules)."""
+    tol = _COINCIDENT * np.maximum(np.abs(W).max(axis=1), 1e-300)
+    real = np.abs(W.imag) <= tol[:, None]
+    return real, real.sum(axis=1), np.argsort(np.where(real, W.real, np.inf), axis=1, kind="stable"), tol
+
+
 class _Deflated:
     """A sweep whose eigenvalues leave out the stationary roots ``drop`` (see :func:`_stationary`)."""
 
@@ -103,6 +111,7 @@ class _Track:
         self.t = sweep.t(q)
         self.W = W
         self.sep, self.rep = _spacing(W)
+        self.real, self.n_real, self.by_real, self.tol = _real_roots(W)
         ns, N = W.shape[0] - 1, W.shape[1]
         self.P = np.tile(np.arange(N), (ns, 1))
         self.Pinv = self.P.copy()
@@ -116,27 +125,34 @@ class _Track:
         # Linear predictions along the seeded branches seed the history of the first pass (every
         # step is then computed from predictions; a wrong seed only costs a further pass, and
         # seeds by nearest neighbour alone make changes travel one step per pass).
-        for i in range(ns):
-            self._seed(i)
+        self._seed(np.arange(ns))
         if origin is not None:
             self.P[0], self.Pinv[0] = np.arange(N), np.arange(N)
             self.perm[0] = self.fixed[0] = True
 
-    def _seed(self, i):
-        """Seed step ``i``: each root of ``W[i]`` goes to the root of ``W[i + 1]`` nearest its linear
-        prediction along the seeded branch (constant at the first step)."""
+    def _seed(self, steps):
+        """Seed ``steps`` in turn: each root of ``W[i]`` goes to the root of ``W[i + 1]`` nearest its
+        linear prediction along the seeded branch (constant at the first step), real roots in their
+        order along the axis where that is certain, as the passes match them
+        (:func:`~.matching._order_real`: a seed the first pass changes costs a pass over the next
+        two steps).  Not past a stationary root: the passes decide there."""
         W, t = self.W, self.t
-        pred = W[i]
-        if i:
-            back = W[i - 1][self.Pinv[i - 1]]  # the branch of each root of W[i], one point back
-            with np.errstate(divide="ignore", invalid="ignore"):
-                pred = W[i] + (W[i] - back) * ((t[i + 1] - t[i]) / (t[i] - t[i - 1]))
-            pred = np.where(np.isfinite(pred), pred, W[i])
-        p0 = np.abs(pred[:, None] - W[i + 1][None, :]).argmin(axis=1)
-        if np.unique(p0).size < p0.size:
-            p0 = _assign(W[i + 1], pred)
-        self.P[i], self.Pinv[i] = p0, np.argsort(p0)
-        self.perm[i] = True
+        for i in np.unique(steps):
+            wa, wb = W[i], W[i + 1]
+            pred = wa
+            dt = float(t[i] - t[i - 1]) if i else 0.0
+            if dt != 0.0:  # (eigenvalues are finite, so is the prediction)
+                back = W[i - 1][self.Pinv[i - 1]]  # the branch of each root of W[i], one point back
+                pred = wa + (wa - back) * (float(t[i + 1] - t[i]) / dt)
+            p0 = np.abs(pred[:, None] - wb[None, :]).argmin(axis=1)
+            if np.bincount(p0, minlength=p0.size).max() > 1:
+                p0 = _assign(wb, pred)
+            n = self.n_real[i]
+            if n and n == self.n_real[i + 1] and not np.any(self.real[i + 1][p0] > self.real[i]) \
+                    and not np.any(np.abs(wb[p0] - wa) <= self.tol[i]):
+                p0[self.by_real[i][:n]] = self.by_real[i + 1][:n]
+            self.P[i], self.Pinv[i] = p0, np.argsort(p0)
+            self.perm[i] = True
 
     def _compute(self, i):
         W, P, Pinv = self.W, self.P, self.Pinv
@@ -208,15 +224,15 @@ class _Track:
         sep_m, rep_m = _spacing(Wm)
         self.sep = np.insert(self.sep, pos, sep_m, axis=0)
         self.rep = np.insert(self.rep, pos, rep_m, axis=0)
+        for name, arr in zip(("real", "n_real", "by_real", "tol"), _real_roots(Wm)):
+            setattr(self, name, np.insert(getattr(self, name), pos, arr, axis=0))
         for name in ("P", "Pinv", "pred", "ratio", "step", "sign", "perm", "fixed", "loose"):
             arr = getattr(self, name)
             setattr(self, name, np.insert(arr, pos, arr[steps], axis=0))
         first = steps + np.arange(steps.size)
         # Both halves are seeded like the first pass (their recomputation then starts from histories
         # through the midpoints).
-        for i in first:
-            self._seed(i)
-            self._seed(i + 1)
+        self._seed(np.concatenate([first, first + 1]))
         return np.concatenate([first, first + 1, first + 2, first + 3])
 
 
