@@ -168,17 +168,30 @@ def _annotate_closed(entry: CachedModel, body, vals: np.ndarray, res, out: list[
                                             assembly=(keep or {}).get("assembly"), **kw)
             if keep is not None:
                 keep["vectors"] = pert.x
-            dq, dw = pert.response(dGM=dGM, dGB=dGB, dGK=dGK, dM_c=dMc, dlaw=_law_derivatives(entry, body, vals))
             dGK_err = structural_error_matrix(sol.GM_ba[0], sol.chi_a[0], sol.lambda_a[0], sol.error[0])
+            # The structural residual is one more direction of the same complex-step assembly.
+            P = dGK.shape[0]
+            dlaw = _law_derivatives(entry, body, vals)
+            dq, dw = pert.response(dGM=_pad(dGM), dGB=_pad(dGB), dGK=np.concatenate([dGK, dGK_err[None]]),
+                                   dM_c=None if dMc is None else _pad(dMc),
+                                   dlaw=None if dlaw is None else tuple(_pad(x) for x in dlaw))
+            structural = dq[:, P], dw[:, P]
+            dq, dw = dq[:, :P], dw[:, :P]
             cols = n + len(entry.control.actuators)
             est = closed_loop_flutter_error(pert, dGK_structural=dGK_err, aero_fit=rfa_on_axis(aero.rfa, n, cols),
-                                            aero_table=_table(entry, n, cols))
+                                            aero_table=_table(entry, n, cols), structural_response=structural)
     except (ValueError, ArithmeticError):
         # A singular eigenproblem at a crossing: the answer stands, flagged as unestimated.
         nan = np.full(len(cs), np.nan)
         est = {"q": nan, "omega": nan, "structural": nan, "aerodynamic": nan}
         dq = dw = np.full((len(cs), len(entry.names)), np.nan)
     _records(entry, out, est, dq, dw, threshold)
+
+
+def _pad(d: np.ndarray) -> np.ndarray:
+    """Derivatives ``d`` (P, ...) with one more, zero direction appended (P + 1, ...)."""
+    d = np.asarray(d, dtype=float)
+    return np.concatenate([d, np.zeros((1,) + d.shape[1:])])
 
 
 def _law_derivatives(entry: CachedModel, body, vals: np.ndarray):  # noqa: ANN001, ANN202

@@ -137,3 +137,31 @@ def test_matched_assembly_from_affine_terms_and_the_a0_shift_is_the_full_assembl
                        c1 + 1j * h * d1, c2 + 1j * h * d2, vb + 1j * h * dv)
     dA = Z.imag / h[:, None, None]
     assert np.abs(asm.d_q(q) - dA).max() <= 1e-10 * np.abs(dA).max()
+
+
+@pytest.mark.parametrize("seed, flight", [(4, {"V": 1.0}), (3, {"rho": 1.0, "condition": "matched"})])
+def test_stacked_directions_give_each_directions_response(seed, flight):  # noqa: ANN001
+    """Directions evaluated in one complex-step assembly (the service's design sensitivities plus the
+    structural residual) give what each gives alone, to 1e-9 relative, and the error estimate from
+    that response is the estimate's own."""
+    s, Mc, C_s, acts, law, dirs = _moved(seed, 0.0)
+    res = closed_loop_flutter(s, acts, C_s, law, (0.0, 20.0), M_cb=Mc, **flight)
+    cs = res.crossings
+    lam = [c.eigenvalue.real if c.kind == "divergence" else complex(c.eigenvalue.real, c.omega) for c in cs]
+    kw = {"rho": flight["rho"]} if "rho" in flight else {"V": flight["V"]}
+    pert = closed_loop_perturbation(s, acts, C_s, law, [c.q for c in cs], lam, M_cb=Mc, **kw)
+    dGK_err = 1e-3 * np.diag([1.0, -2.0, 0.5]) @ s.GK        # a residual of another size than the designs
+    zero = lambda d: np.concatenate([d, np.zeros_like(d)])     # noqa: E731
+    stacked = pert.response(dGM=zero(dirs["dGM"]), dGB=zero(dirs["dGB"]),
+                            dGK=np.concatenate([dirs["dGK"], dGK_err[None]]),
+                            dM_c=zero(dirs["dM_c"]), dlaw=tuple(zero(d) for d in dirs["dlaw"]))
+    alone = pert.response(**dirs), pert.response(dGK=dGK_err[None])
+    for k in range(2):
+        np.testing.assert_allclose(stacked[k][:, :1], alone[0][k], rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(stacked[k][:, 1:], alone[1][k], rtol=1e-9, atol=1e-12)
+    assert np.all(np.abs(alone[1][0]) > 0)
+    own = closed_loop_flutter_error(pert, dGK_structural=dGK_err)
+    given = closed_loop_flutter_error(pert, dGK_structural=dGK_err,
+                                      structural_response=(stacked[0][:, 1], stacked[1][:, 1]))
+    for key in ("structural", "q"):
+        np.testing.assert_allclose(given[key], own[key], rtol=1e-9)

@@ -434,7 +434,7 @@ def _table_point(pert: ClosedLoopPerturbation, mismatch, max_steps: int):
 
 def closed_loop_flutter_error(pert: ClosedLoopPerturbation, *, dGK_structural: np.ndarray,
                               aero_fit: Aero | None = None, aero_table: Aero | None = None,
-                              max_steps: int = 4) -> dict:
+                              max_steps: int = 4, structural_response=None) -> dict:
     """Estimated relative errors of ``q`` and ``omega`` of closed-loop crossings: structural and aerodynamic parts.
 
     The closed-loop counterpart of :func:`app.numerics.sensitivity.flutter_error`.
@@ -454,6 +454,10 @@ def closed_loop_flutter_error(pert: ClosedLoopPerturbation, *, dGK_structural: n
         without them the aerodynamic part is 0.
     max_steps : int
         Newton steps of the aerodynamic part.
+    structural_response : (ndarray, ndarray), optional
+        ``pert.response(dGK=dGK_structural[None])`` with its direction axis
+        dropped, each (m,), where the caller formed it already (with other
+        directions in the same call): then ``dGK_structural`` is not used.
 
     Returns
     -------
@@ -463,8 +467,11 @@ def closed_loop_flutter_error(pert: ClosedLoopPerturbation, *, dGK_structural: n
         cannot be formed); ``omega``: the same for ``omega`` (NaN for divergence).
     """
     q, omega = pert.q, pert.omega
-    dq_s, dw_s = pert.response(dGK=np.asarray(dGK_structural, dtype=float)[None])
-    dq_s, dw_s = dq_s[:, 0], dw_s[:, 0]
+    if structural_response is None:
+        dq_s, dw_s = pert.response(dGK=np.asarray(dGK_structural, dtype=float)[None])
+        dq_s, dw_s = dq_s[:, 0], dw_s[:, 0]
+    else:
+        dq_s, dw_s = (np.asarray(x, dtype=float) for x in structural_response)
     dq_a = dw_a = np.zeros(q.shape)
     if aero_fit is not None and aero_table is not None and q.size:
         def mismatch(k):  # noqa: ANN001, ANN202
