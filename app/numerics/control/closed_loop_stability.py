@@ -30,7 +30,7 @@ from scipy.optimize import linear_sum_assignment
 
 from ..stability.branches import _identify, _identify_batch
 from ..stability.continuation import _sweep_continued
-from ..stability.crossing import _crossings_on_locus
+from ..stability.crossing import _crossings_on_locus, _start_roots
 from ..stability.path import _check_counts, _dcoeffs, _flight_coeffs, _q_bounds
 from ..stability.results import BranchInfo, FlutterResult, FlutterSweepResult
 from ..stability.search import _N_POINTS
@@ -311,7 +311,7 @@ def closed_loop_flutter(system, actuators, sensors, law, q_range=None, *, V_rang
         ``crossings`` ordered by ``q`` (``method="closed-loop state-space"``;
         ``mode`` is the structural mode number of the branch, ``branch_kind``
         one of ``structural, lag, actuator, controller``), ``spurious`` those
-        outside ``system.k_range``, and the tracked ``root_locus``.
+        outside ``system.k_range``, the tracked ``root_locus`` and ``unstable_at_start`` (roots unstable at the range's low end).
 
     Raises
     ------
@@ -345,7 +345,8 @@ def closed_loop_flutter(system, actuators, sensors, law, q_range=None, *, V_rang
     locus, W, idx = _locus(sweep, q_lo, q_hi, int(n_points), int(max_points), exact=bool(exact_branches),
                            seed_grid=seed_grid)
     valid, spurious = _crossings_on_locus(sweep, locus, W, idx, q_lo, q_hi, float(q_rtol))
-    return FlutterResult(crossings=valid, spurious=spurious, root_locus=locus)
+    return FlutterResult(crossings=valid, spurious=spurious, root_locus=locus,
+                         unstable_at_start=_start_roots(sweep, locus, W, q_lo))
 
 
 def closed_loop_flutter_sweep(GM, GB, GK, A0, A1, A2, D, E, R, b, actuators, sensors, law, q_range=None, *,

@@ -51,7 +51,7 @@ records (:mod:`.results`) are shared: a :class:`Crossing` comes from either meth
 
 from .pk import PKLocus, pk_locus
 from .pk_search import pk_flutter
-from .results import BranchInfo, Crossing, FlutterResult, FlutterSweepResult, RootLocus
+from .results import BranchInfo, Crossing, FlutterResult, FlutterSweepResult, RootLocus, StartRoot
 from .search import find_crossings, flutter_search, root_locus
 from .sweep import flutter_sweep
 
@@ -62,6 +62,7 @@ __all__ = [
     "FlutterSweepResult",
     "PKLocus",
     "RootLocus",
+    "StartRoot",
     "find_crossings",
     "flutter_search",
     "flutter_sweep",

@@ -4,8 +4,9 @@ Neighbouring variations of a sweep have nearly the same root locus.  The full
 tracked locus (:func:`~.sweep._sweep_core`) is computed only for anchor
 variations (every ``_ANCHOR_STEP``-th along the sweep order and the last).
 Two neighbouring anchors agree when they have the same crossings (branch,
-direction, kind, validity), the same deciding flutter and divergence branches
-with sign-change crossings whose ``q`` changes by less than ``_Q_JUMP`` and
+direction, kind, validity) and branches unstable at the range's low end, the
+same deciding flutter and divergence branches with sign-change crossings
+whose ``q`` changes by less than ``_Q_JUMP`` and
 stays apart from the next candidate of its kind, no flutter crossing near the
 ``k_range`` limits, and (the guard) every branch without a crossing keeps a
 damping margin: its largest ``Re lambda / |lambda|`` at the grid points in
@@ -54,7 +55,7 @@ _Q_JUMP = 0.2
 _Q_GAP = 0.02
 
 _FIELDS = ("q_F", "V_F", "omega_F", "freq_hz_F", "k_F", "mode", "q_D", "V_D", "mode_D", "n_crossings",
-           "unresolved_steps")
+           "unresolved_steps", "unstable_at_start")
 
 
 def _sweep_continued(bt, q_lo, q_hi, k_range, n_points, q_rtol, workers, guard=True) -> FlutterSweepResult:
@@ -177,7 +178,7 @@ class _Store:
     def __init__(self, nv, N):
         for f in _FIELDS:
             setattr(self, f, np.zeros(nv, int) if f in ("mode", "mode_D", "n_crossings", "unresolved_steps")
-                    else np.full(nv, np.nan))
+                    else np.zeros(nv, bool) if f == "unstable_at_start" else np.full(nv, np.nan))
         self.sig = [None] * nv
         self.g = np.full((nv, N), -np.inf)
         self.k_near = np.zeros(nv, bool)
@@ -325,6 +326,8 @@ def _continue(sb, out, s, intervals, q_lo, q_hi, k_range, q_rtol, workers) -> np
             out.q_D[v], out.V_D[v], out.mode_D[v] = qc, Vc, mode
     out.n_crossings[var[good]] = out.n_crossings[A[good]]
     out.unresolved_steps[var[good]] = out.unresolved_steps[A[good]]
+    # Anchors that agree have the same branches unstable at q_lo (their ``sig``).
+    out.unstable_at_start[var[good]] = out.unstable_at_start[A[good]]
     return var[~good]
 
 

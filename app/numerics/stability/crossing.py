@@ -10,7 +10,7 @@ import numpy as np
 from scipy.linalg import lapack
 
 from .matching import _sign
-from .results import Crossing
+from .results import Crossing, StartRoot
 
 
 def _re_floor(w: np.ndarray) -> float:
@@ -387,6 +387,53 @@ def _sign_changes(locus, W):
                 if after.size == 0 or s[after[0]] > 0:
                     out.append((int(i - 1), int(i), int(j), "axis", False))
     return out
+
+
+def _start_index(q: np.ndarray, q_lo: float) -> int:
+    """Grid point of the range's low end: the search grids hold ``q_lo`` (or start above it)."""
+    i = int(np.searchsorted(q, q_lo - 1e-12 * max(abs(float(q[-1])), 1e-300)))
+    return min(i, q.size - 1)
+
+
+def _start_roots(sweep, locus, W, q_lo: float) -> tuple[StartRoot, ...]:
+    """Roots of the tracked locus in the right half-plane at ``q_lo`` (real part above the round-off
+    floor of :func:`_sign_changes`): the case is unstable from the range's low end on.  A complex
+    pair is listed once, by its upper member.  A real root tracked on a lag branch (real roots trade
+    identities where they crowd) is named by the structural mode its eigenvector's modal part
+    matches best (``GM``-weighted, undamped modes of ``GM, GK`` in ascending order)."""
+    i = _start_index(locus.q, q_lo)
+    w = locus.roots[i]
+    q = float(locus.q[i])
+    scale = float(np.abs(W[i]).max(initial=0.0))
+    out = []
+    for j in np.flatnonzero(w.real > 1e-9 * max(scale, 1e-300)):
+        lam = complex(w[j])
+        kind = _classify(lam, scale)
+        if kind == "flutter" and lam.imag < 0:
+            continue
+        br = locus.branches[j]
+        mode, branch_kind, omega0 = br.mode, br.kind, float(br.omega0)
+        if kind == "divergence" and br.kind == "lag":
+            mode, omega0 = _structural_mode(sweep, q, lam)
+            branch_kind = "structural"
+        out.append(StartRoot(kind=kind, q=q, V=float(sweep.V(q)), eigenvalue=lam, mode=mode,
+                             branch_kind=branch_kind, branch_omega0=omega0))
+    return tuple(out)
+
+
+def _structural_mode(sweep, q: float, lam: complex) -> tuple[int, float]:
+    """1-based undamped mode of ``GM, GK`` that the root ``lam``'s eigenvector at ``q`` matches best, and its
+    natural frequency (rad/s; 0 for a mode of negative stiffness)."""
+    import scipy.linalg as sla
+
+    sys_ = sweep.system
+    n = sys_.n
+    _lam, x = _continue_root(sweep.paired(None, np.array([q])), np.array([lam]), None, True,
+                             np.array([1e-6 * abs(lam) + 1e-300]), each=True)
+    GM, GK = np.asarray(sys_.GM), np.asarray(sys_.GK)
+    mu, chi = sla.eigh(0.5 * (GK + GK.T), 0.5 * (GM + GM.T))
+    j = int(np.argmax(np.abs(chi.T @ GM @ x[0][:n])))
+    return j + 1, float(np.sqrt(max(mu[j], 0.0)))
 
 
 def _crossings_on_locus(sweep, locus, W, idx, q_lo, q_hi, q_rtol):

@@ -25,7 +25,7 @@ import scipy.linalg
 
 from .crossing import _crossing_record
 from .pk import _ISOLATION, _PK, PKLocus, _grid, _separation, _setup, _sweep
-from .results import FlutterResult
+from .results import FlutterResult, StartRoot
 
 __all__ = ["pk_flutter", "static_divergence"]
 
@@ -285,6 +285,28 @@ def _divergence_crossings(pk: _PK, qs, q_lo, q_hi, q_rtol):
     return out
 
 
+def _start_roots(pk: _PK, loc: PKLocus) -> tuple[StartRoot, ...]:
+    """Roots unstable at the grid's first point ``q_lo`` (matched: from a small ``V``): p-k roots with ``Re s > 0`` and, statically,
+    real roots of ``s^2 GM + GK + q_lo Q(0)`` (the negative eigenvalues of ``GK + q_lo Q(0)`` on ``GM``),
+    each named by the mode it correlates with most (as the divergence crossings)."""
+    q0, V0 = float(loc.q[0]), float(loc.V[0])
+    s0 = loc.s[0]
+    scale = float(np.nanmax(np.abs(s0), initial=0.0))
+    out = []
+    for j in np.flatnonzero(np.isfinite(s0) & (s0.real > 1e-9 * max(scale, 1e-300)) & (s0.imag > 0)):
+        out.append(StartRoot("flutter", q0, V0, complex(s0[j]), int(j) + 1, "structural", float(pk.omega0[j])))
+    Q0, _ = pk.gaf.at_zero()
+    mu, X = scipy.linalg.eig(pk.GK + q0 * np.real(Q0), pk.GM)
+    mu = np.real_if_close(mu, tol=1e6)
+    real = np.isreal(mu)
+    for m in np.flatnonzero(real & (np.real(mu) < -1e-9 * max(float(np.abs(mu).max(initial=0.0)), 1e-300))):
+        corr = np.abs(pk.chi.T @ pk.GM @ np.real(X[:, m]))
+        j = int(np.argmax(corr))
+        out.append(StartRoot("divergence", q0, V0, complex(np.sqrt(-float(np.real(mu[m]))), 0.0), j + 1,
+                             "structural", float(pk.omega0[j])))
+    return tuple(out)
+
+
 def pk_flutter(GM, GB, GK, k_tab, Q_tab, b, q_range=None, *, V_range=None, condition="nonmatched",
                V=None, rho=None, n_points=61, k_tol=1e-4, max_iter=100, q_rtol=1e-6) -> FlutterResult:
     """Flutter and divergence boundaries by the p-k method.
@@ -310,7 +332,9 @@ def pk_flutter(GM, GB, GK, k_tab, Q_tab, b, q_range=None, *, V_range=None, condi
     FlutterResult
         ``crossings`` ordered by ``q`` (``method="p-k"``; ``slope`` is
         ``d Re(s)/dq`` of the converged root, NaN for divergence),
-        ``root_locus`` the :class:`PKLocus`.
+        ``root_locus`` the :class:`PKLocus`, ``unstable_at_start`` the p-k
+        roots with ``Re s > 0`` at the grid's first point and the static
+        real roots of ``GK + q_lo Q(0)``.
 
     Raises
     ------
@@ -336,4 +360,5 @@ def pk_flutter(GM, GB, GK, k_tab, Q_tab, b, q_range=None, *, V_range=None, condi
     found = _flutter_crossings(pk, loc, XI, q_lo, q_hi, float(q_rtol))
     found += _divergence_crossings(pk, qs, q_lo, q_hi, float(q_rtol))
     found.sort(key=lambda c: c.q)
-    return FlutterResult(crossings=tuple(found), spurious=(), root_locus=loc)
+    return FlutterResult(crossings=tuple(found), spurious=(), root_locus=loc,
+                         unstable_at_start=_start_roots(pk, loc))

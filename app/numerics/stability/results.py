@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["BranchInfo", "Crossing", "FlutterResult", "FlutterSweepResult", "RootLocus"]
+__all__ = ["BranchInfo", "Crossing", "FlutterResult", "FlutterSweepResult", "RootLocus", "StartRoot"]
 
 
 @dataclass(frozen=True)
@@ -226,6 +226,36 @@ class Crossing:
 
 
 @dataclass(frozen=True)
+class StartRoot:
+    """A root already in the right half-plane at the low end ``q_lo`` of the searched range.
+
+    Such a case is unstable from ``q_lo`` on (a negative-stiffness or
+    negatively damped structure, or a crossing below the range): the range's
+    crossings alone do not say so.
+
+    Attributes
+    ----------
+    kind : {"flutter", "divergence"}
+        A complex root (oscillatory instability; only the upper member of its
+        pair is listed) or a real one (static).
+    q, V : float
+        ``q_lo`` and its airspeed.
+    eigenvalue : complex
+        The root at ``q_lo`` (rad/s), ``Re > 0``.
+    mode, branch_kind, branch_omega0 :
+        The branch's identity at ``q = 0`` (as :class:`Crossing`).
+    """
+
+    kind: str
+    q: float
+    V: float
+    eigenvalue: complex
+    mode: int | None
+    branch_kind: str
+    branch_omega0: float
+
+
+@dataclass(frozen=True)
 class FlutterResult:
     """Outcome of a stability search.
 
@@ -238,11 +268,16 @@ class FlutterResult:
         ordered by ``q`` (not flutter).
     root_locus : RootLocus or None
         The tracked locus the crossings were found on (None for p-k).
+    unstable_at_start : tuple of StartRoot
+        Roots in the right half-plane at the range's low end (empty when the
+        case is stable there): with any, the case is unstable from ``q_lo``
+        on, whatever its first crossing in the range.
     """
 
     crossings: tuple[Crossing, ...]
     spurious: tuple[Crossing, ...] = ()
     root_locus: RootLocus | None = None
+    unstable_at_start: tuple[StartRoot, ...] = ()
 
     @property
     def flutter(self) -> Crossing | None:
@@ -287,6 +322,10 @@ class FlutterSweepResult:
         (``len(FlutterResult.crossings)``).
     unresolved_steps : ndarray of int, shape (N_var,)
         Grid steps whose assignment stayed ambiguous at the refinement limit.
+    unstable_at_start : ndarray of bool, shape (N_var,)
+        A root lies in the right half-plane at the range's low end ``q_lo``
+        (as :attr:`FlutterResult.unstable_at_start`): the variation is
+        unstable from ``q_lo`` on, whatever its ``q_F`` and ``q_D``.
     q : ndarray, shape (n_q,)
         The shared grid the crossings were bracketed on.
     q_rtol : float
@@ -304,6 +343,7 @@ class FlutterSweepResult:
     mode_D: np.ndarray
     n_crossings: np.ndarray
     unresolved_steps: np.ndarray
+    unstable_at_start: np.ndarray
     q: np.ndarray
     q_rtol: float
 

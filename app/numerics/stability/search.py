@@ -7,7 +7,7 @@ The single-case entry points: tracked locus (:mod:`.tracking`), every crossing l
 from __future__ import annotations
 
 from ..statespace import AeroelasticSystem
-from .crossing import _crossings_on_locus
+from .crossing import _crossings_on_locus, _start_roots
 from .path import _check_counts, _q_bounds
 from .results import Crossing, FlutterResult, RootLocus
 from .stacks import _sweep_from_args
@@ -147,12 +147,19 @@ def find_crossings(system: AeroelasticSystem, q_range=None, *, V_range=None, con
     >>> c[0].kind, round(c[0].q, 6)
     ('divergence', 1.0)
     """
+    valid, spurious, locus, _start = _search(system, q_range, V_range, condition, V, rho, n_points, max_points,
+                                             q_rtol, exact_branches, seed_grid)
+    return valid, spurious, locus
+
+
+def _search(system, q_range, V_range, condition, V, rho, n_points, max_points, q_rtol, exact_branches, seed_grid):
+    """:func:`find_crossings` and the roots unstable at the range's low end (:func:`~.crossing._start_roots`)."""
     sweep, q_lo, q_hi, max_points = _single_case(system, q_range, V_range, condition, V, rho, n_points, max_points,
                                                  q_rtol)
     locus, W, idx = _locus(sweep, q_lo, q_hi, int(n_points), max_points, exact=bool(exact_branches),
                            seed_grid=seed_grid)
     valid, spurious = _crossings_on_locus(sweep, locus, W, idx, q_lo, q_hi, float(q_rtol))
-    return valid, spurious, locus
+    return valid, spurious, locus, _start_roots(sweep, locus, W, q_lo)
 
 
 def flutter_search(system: AeroelasticSystem, q_range=None, *, V_range=None, condition: str = "nonmatched",
@@ -172,6 +179,8 @@ def flutter_search(system: AeroelasticSystem, q_range=None, *, V_range=None, con
     Returns
     -------
     FlutterResult
+        With ``unstable_at_start``: the roots already unstable at the
+        range's low end, whose instability no crossing in the range shows.
 
     Raises
     ------
@@ -192,9 +201,6 @@ def flutter_search(system: AeroelasticSystem, q_range=None, *, V_range=None, con
     >>> round(f.q, 4), round(f.omega, 4)   # q_F = sqrt(0.02^2 * 2.5 + 1.5^2)
     (1.5003, 1.5811)
     """
-    crossings, spurious, locus = find_crossings(
-        system, q_range, V_range=V_range, condition=condition, V=V, rho=rho,
-        n_points=n_points, max_points=max_points, q_rtol=q_rtol, exact_branches=exact_branches,
-        seed_grid=seed_grid,
-    )
-    return FlutterResult(crossings=crossings, spurious=spurious, root_locus=locus)
+    crossings, spurious, locus, start = _search(system, q_range, V_range, condition, V, rho, n_points, max_points,
+                                                q_rtol, exact_branches, seed_grid)
+    return FlutterResult(crossings=crossings, spurious=spurious, root_locus=locus, unstable_at_start=start)

@@ -11,7 +11,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from .crossing import _newton, _refine
+from .crossing import _newton, _refine, _start_index
 from .path import _check_counts, _q_bounds, _search_grid
 from .results import FlutterSweepResult
 from .stacks import _sweep_inputs
@@ -153,7 +153,7 @@ def _sweep_parallel(bt, q_lo, q_hi, k_range, n_points, q_rtol, workers):
         res = list(ex.map(lambda sub: _sweep_core(sub, q_lo, q_hi, k_range, n_points, q_rtol), subs))
     cat = {f: np.concatenate([getattr(r, f) for r in res]) for f in
            ("q_F", "V_F", "omega_F", "freq_hz_F", "k_F", "mode", "q_D", "V_D", "mode_D", "n_crossings",
-            "unresolved_steps")}
+            "unresolved_steps", "unstable_at_start")}
     return FlutterSweepResult(**cat, q=res[0].q, q_rtol=q_rtol)
 
 
@@ -174,6 +174,7 @@ def _sweep_core(bt, q_lo: float, q_hi: float, k_range, n_points: int, q_rtol: fl
     # Events: a branch enters or leaves Re > floor between grid points.
     fl = 1e-9 * np.maximum(np.abs(roots).max(axis=2), 1e-300)  # (N_var, n_q)
     U = roots.real > fl[:, :, None]
+    at_start = U[:, _start_index(grid, q_lo)]  # (N_var, N): unstable at the range's low end
     ev_v, ev_i, ev_j = np.nonzero(U[:, 1:] != U[:, :-1])
     la, lb = roots[ev_v, ev_i, ev_j], roots[ev_v, ev_i + 1, ev_j]
     qa, qb = grid[ev_i], grid[ev_i + 1]
@@ -285,21 +286,22 @@ def _sweep_core(bt, q_lo: float, q_hi: float, k_range, n_points: int, q_rtol: fl
     mode_D[has_d] = mode_col[d[has_d]]
     res = FlutterSweepResult(q_F=q_F, V_F=V_F, omega_F=w_F, freq_hz_F=w_F / (2 * np.pi), k_F=k_F, mode=mode_F,
                              q_D=q_D, V_D=V_D, mode_D=mode_D, n_crossings=n_cross,
-                             unresolved_steps=unresolved, q=grid, q_rtol=q_rtol)
+                             unresolved_steps=unresolved, unstable_at_start=at_start.any(axis=1), q=grid,
+                             q_rtol=q_rtol)
     if not detail:
         return res
     ev = dict(v=ev_v, i=ev_i, j=ev_j, up=up, axis=axis, div=is_div, valid=is_valid, located=located, qa=qa, qb=qb,
               qc=qc, lam=lam, slope=slope, k=np.where(located, kc, np.nan))
     if k_range is not None:
         ev["k_a"], ev["k_b"] = k_of(la, qa), k_of(lb, qb)
-    return res, _structure(nv, roots, grid, q_lo, U, ev, f, d, k_range)
+    return res, _structure(nv, roots, grid, q_lo, U, ev, f, d, k_range, at_start)
 
 
-def _structure(nv, roots, grid, q_lo, U, ev, f, d, k_range) -> dict:
+def _structure(nv, roots, grid, q_lo, U, ev, f, d, k_range, at_start) -> dict:
     """Per variation: the crossing structure and the damping margins of one tracked sweep.
 
     ``sig``: the events as ``(branch, destabilizing, divergence, valid)``,
-    sorted; ``f, d``: the deciding flutter and divergence events (branch,
+    sorted, and the branches unstable at ``q_lo`` (``at_start``); ``f, d``: the deciding flutter and divergence events (branch,
     ``q``, root, ``d Re lambda / dq``, or branch -1) and the lowest ``q`` a
     further candidate of the same kind can have (``next``); ``g``
     (N_var, N): per branch, the largest ``Re lambda / |lambda|`` at the grid
@@ -347,4 +349,5 @@ def _structure(nv, roots, grid, q_lo, U, ev, f, d, k_range) -> dict:
                     lam=np.where(has, ev["lam"][e], 0), slope=np.where(has, ev["slope"][e], np.nan),
                     axis=has & ev["axis"][e], next=nxt)
 
-    return dict(sig=[tuple(sorted(x)) for x in sig], f=pick(f, False), d=pick(d, True), g=g, k_near=k_near, scale=scale)
+    return dict(sig=[(tuple(sorted(x)), tuple(np.flatnonzero(at_start[v]).tolist())) for v, x in enumerate(sig)],
+                f=pick(f, False), d=pick(d, True), g=g, k_near=k_near, scale=scale)
