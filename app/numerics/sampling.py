@@ -200,7 +200,17 @@ def exceedance(failed: np.ndarray, replicate: np.ndarray, method: str, confidenc
     """Probability of ``failed`` with a confidence interval.
 
     ``random``: Wilson score interval.  ``sobol``: mean over the scrambled
-    replicates with a Student-t interval from their spread (randomized QMC).
+    replicates with a Student-t interval from their spread (randomized QMC),
+    except where the replicates cannot spread: with no failure at all (or
+    only failures) every replicate says 0 (or 1), which bounds nothing, and
+    the interval is Wilson's for the ``n`` samples (about ``[0, 3.8 / n]``
+    at 95 %), as for plain random sampling.
+
+    Examples
+    --------
+    >>> e = exceedance(np.zeros(4096, bool), np.arange(4096) % 8, "sobol")
+    >>> e["probability"], e["lower"], round(e["upper"] * 4096, 2)
+    (0.0, 0.0, 3.84)
     """
     f = np.asarray(failed, dtype=bool)
     n = f.size
@@ -208,7 +218,8 @@ def exceedance(failed: np.ndarray, replicate: np.ndarray, method: str, confidenc
         raise ValueError("failed: no samples")
     p = float(f.mean())
     zq = float(stats.norm.ppf(0.5 + confidence / 2))
-    if method == "random":
+    k = int(f.sum())
+    if method == "random" or k in (0, n):
         den = 1 + zq**2 / n
         centre = (p + zq**2 / (2 * n)) / den
         half = zq * np.sqrt(p * (1 - p) / n + zq**2 / (4 * n**2)) / den

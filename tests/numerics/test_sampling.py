@@ -51,6 +51,26 @@ def test_exceedance_interval_covers_the_true_probability():
         assert e["upper"] - e["lower"] < 0.02
 
 
+@pytest.mark.parametrize("method", ["random", "sobol"])
+def test_no_failure_is_not_a_certainty(method):
+    """A rare event (P(X < -4) = 3.2e-5 for X ~ N(0, 1)) unseen in 4096 samples: the interval still bounds it.
+
+    Every Sobol replicate then says 0, whose spread bounds nothing; the upper end must be the
+    binomial bound Wilson gives for 0 of n (z^2 / (n + z^2), about 3.84 / n at 95 %), not 0.
+    """
+    n = 4096
+    s = draw([Marginal("normal", 0.0, 1.0)], None, n, method=method, seed=2)
+    failed = s.values[:, 0] < -4.0
+    assert not failed.any()
+    e = exceedance(failed, s.replicate, method)
+    z2 = stats.norm.ppf(0.975) ** 2
+    assert e["probability"] == 0.0 and e["lower"] == 0.0
+    assert e["upper"] == pytest.approx(z2 / (n + z2), rel=1e-12)
+    assert e["upper"] > stats.norm.cdf(-4.0)
+    every = exceedance(~failed, s.replicate, method)
+    assert every["probability"] == 1.0 and every["lower"] == pytest.approx(1 - z2 / (n + z2), rel=1e-12)
+
+
 def test_covariance_becomes_correlation_and_spread():
     C, d = correlation_from_covariance([[4.0, 1.2], [1.2, 1.0]])
     assert np.allclose(d, [2.0, 1.0]) and np.allclose(C, [[1.0, 0.6], [0.6, 1.0]])
