@@ -20,6 +20,12 @@ def _crossing_row(c: Any) -> list[Any]:
 
 def render_flutter(r: Any, units: Units = Units()) -> str:
     lines = [f"case: {case_text(r.variation)}   method: {r.method}   damping: {r.raw.get('damping', '-')}"]
+    for s in r.unstable_at_start:
+        br = s["branch"]
+        who = f"mode {br['mode']}" if br.get("mode") else f"{br.get('kind', 'lag')} root"
+        what = "real root" if s["type"] == "divergence" else f"f = {num(s['frequency_hz'])} Hz"
+        lines.append(f"UNSTABLE at the start of the range (q = {units.value(s['dynamic_pressure'], 'q')}): {who}, "
+                     f"{what}, Re s = {num(s['eigenvalue'][0])} 1/s; the crossings below are not the onset")
     for label, c in (("flutter", r.flutter), ("divergence", r.divergence)):
         if c is None:
             lines.append(f"{label}: none in the flight range")

@@ -215,6 +215,9 @@ class FlutterResult:
     crossings: list[Crossing]
     spurious: list[Crossing]
     """Crossings at reduced frequencies outside the tabulated k range."""
+    unstable_at_start: list[dict[str, Any]]
+    """Roots already unstable at the flight range's low end (type, dynamic_pressure, eigenvalue, branch):
+    with any, the case is unstable from there on and ``flutter``/``divergence`` are not its onset."""
     raw: dict[str, Any] = field(repr=False)
 
     @classmethod
@@ -222,7 +225,8 @@ class FlutterResult:
         return cls(model_id=d["model_id"], variation=dict(d.get("variation", {})), method=d.get("method", ""),
                    flutter=Crossing.from_json(d.get("flutter")), divergence=Crossing.from_json(d.get("divergence")),
                    crossings=[Crossing.from_json(c) for c in d.get("crossings", [])],
-                   spurious=[Crossing.from_json(c) for c in d.get("spurious", [])], raw=d)
+                   spurious=[Crossing.from_json(c) for c in d.get("spurious", [])],
+                   unstable_at_start=list(d.get("unstable_at_start", [])), raw=d)
 
 
 @dataclass
@@ -292,6 +296,8 @@ class Sweep:
     flutter_frequency_hz: np.ndarray | None
     flutter_mode: np.ndarray | None
     divergence_dynamic_pressure: np.ndarray | None
+    unstable_at_start: np.ndarray | None
+    """Per point: already unstable at the flight range's low end (q_F, q_D are then not the onset)."""
     raw: dict[str, Any] = field(repr=False)
 
     @classmethod
@@ -303,7 +309,8 @@ class Sweep:
                    flagged=opt("flagged", bool), flutter_dynamic_pressure=opt("flutter_dynamic_pressure"),
                    flutter_frequency_hz=opt("flutter_frequency_hz"),
                    flutter_mode=None if mode is None else np.array([-1 if m is None else m for m in mode], dtype=int),
-                   divergence_dynamic_pressure=opt("divergence_dynamic_pressure"), raw=d)
+                   divergence_dynamic_pressure=opt("divergence_dynamic_pressure"),
+                   unstable_at_start=opt("unstable_at_start", bool), raw=d)
 
     def column(self, name: str) -> np.ndarray:
         """Grid values of one parameter, one per point."""

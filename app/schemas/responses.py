@@ -270,6 +270,19 @@ class Crossing(_Out):
     sensitivities: CrossingSensitivities | None = Field(None, description="dq/dp and dω/dp per parameter.")
 
 
+class StartRoot(_Out):
+    """A root already in the right half-plane at the flight range's low end: the case is unstable from there on."""
+
+    type: Literal["flutter", "divergence"] = Field(
+        ..., description="'flutter': a complex root (listed once, by the pair's upper member); 'divergence': a real one.")
+    dynamic_pressure: float = Field(..., description="q at the range's low end, where the root is unstable.")
+    velocity: float
+    eigenvalue: list[float] = Field(..., min_length=2, max_length=2, description="[Re, Im] of the root, rad/s; Re > 0.")
+    frequency_hz: float = Field(..., description="|Im s| / 2π (0 for a real root).")
+    damping_ratio: Num = Field(..., description="ζ = −Re(s)/|s|: negative.")
+    branch: CrossingBranch
+
+
 class FlutterResult(_Out):
     model_id: str
     build_version: int
@@ -285,6 +298,10 @@ class FlutterResult(_Out):
     divergence: Crossing | None = Field(..., description="The lowest destabilizing divergence crossing, if any.")
     crossings: list[Crossing]
     spurious: list[Crossing] = Field(..., description="Crossings rejected as artefacts of the fit or the tracking.")
+    unstable_at_start: list[StartRoot] = Field(
+        ..., description="Roots already unstable at the flight range's low end (empty when the case is stable "
+                         "there). With any, the case is unstable from the start of the range: 'flutter' and "
+                         "'divergence' are only the first crossings inside it, and a warning says so.")
     k_range: list[float] = Field(..., min_length=2, max_length=2, description="Tabulated [k_min, k_max].")
     units: dict[str, Any] = Field(
         ..., description="Units recorded on upload (structure or modal basis, then aero table) and those derived "
@@ -389,6 +406,9 @@ class SweepResult(_Out):
     flutter_frequency_hz: list[Num] | None = None
     flutter_mode: list[int | None] | None = Field(None, description="1-based mode of the flutter branch.")
     divergence_dynamic_pressure: list[Num] | None = Field(None, description="q_D per point, null without divergence.")
+    unstable_at_start: list[bool] | None = Field(
+        None, description="Per point: unstable already at the flight range's low end (q_F and q_D are then only the "
+                          "first crossings inside the range; a warning counts them).")
 
 
 class RfaResult(_Out):

@@ -39,7 +39,7 @@ from app.services.queries import (
 
 if TYPE_CHECKING:
     from app.numerics.control.blocks import ControlLaw
-    from app.numerics.stability import Crossing, FlutterResult, RootLocus
+    from app.numerics.stability import Crossing, FlutterResult, RootLocus, StartRoot
     from app.numerics.statespace import AeroelasticSystem
     from app.schemas.models import LawSpec, SensorSpec
 
@@ -118,6 +118,48 @@ def crossing_out(c: Crossing, branch_hz: bool = True) -> dict[str, Any]:
         "method": METHOD_NAMES.get(c.method, c.method),
         "q_rtol": float(c.q_rtol),
     }
+
+
+def flight_q_lo(f: Flight) -> float:
+    """The low end of a flight's dynamic-pressure range (``q_range``, or ``rho V_lo^2 / 2`` from ``V_range``)."""
+    if f.q_range is not None:
+        return float(f.q_range[0])
+    return 0.5 * float(f.density) * float(f.V_range[0]) ** 2
+
+
+def start_out(r: StartRoot) -> dict[str, Any]:
+    """One root unstable at the range's low end, as the flutter answer lists it (``unstable_at_start``)."""
+    lam = complex(r.eigenvalue)
+    return {
+        "type": r.kind,
+        "dynamic_pressure": float(r.q),
+        "velocity": float(r.V),
+        "eigenvalue": [lam.real, lam.imag],
+        "frequency_hz": abs(lam.imag) / (2 * np.pi),
+        "damping_ratio": -lam.real / abs(lam) if abs(lam) > 0 else None,
+        "branch": {
+            "kind": r.branch_kind,
+            "mode": None if r.mode is None else int(r.mode),
+            "frequency_hz_at_q0": float(r.branch_omega0) / (2 * np.pi),
+        },
+    }
+
+
+def start_warning(starts: list[dict[str, Any]], q_unit: str | None) -> str | None:
+    """The warning of an answer whose case is already unstable at the range's low end (None if it is not)."""
+    if not starts:
+        return None
+
+    def name(r: dict[str, Any]) -> str:
+        br = r["branch"]
+        who = f"mode {br['mode']}" if br["mode"] is not None else f"a {br['kind']} root"
+        what = "a real root" if r["type"] == "divergence" else f"{r['frequency_hz']:.4g} Hz"
+        return f"{who} ({what}, Re s = {r['eigenvalue'][0]:+.4g} 1/s)"
+
+    unit = f" {q_unit}" if q_unit else ""
+    return (f"the case is unstable at the low end of the flight range (q = {starts[0]['dynamic_pressure']:.6g}{unit}): "
+            f"{', '.join(name(r) for r in starts)} already in the right half-plane there (unstable_at_start); "
+            "'flutter' and 'divergence' are only the first crossings inside the range")
 
 
 def _system(entry: CachedModel, vals: np.ndarray, damping: str, keep: dict | None = None) -> AeroelasticSystem:
@@ -255,10 +297,14 @@ def flutter(ctx: Context, tenant_id: str, model_id: str, body: FlutterQuery) -> 
         "divergence": first_d,
         "crossings": crossings,
         "spurious": [crossing_out(c) for c in res.spurious],
+        "unstable_at_start": [start_out(r) for r in res.unstable_at_start],
         "k_range": list(entry.aero.k_range),
         "units": _model_units(ctx, tenant_id, model_id, entry),
         "warnings": rfa_warnings(entry),
     }
+    unstable = start_warning(out["unstable_at_start"], out["units"].get("dynamic_pressure"))
+    if unstable:
+        out["warnings"] = [unstable, *(out["warnings"] or [])]
     if body.estimates:
         from app.services.flutter_trust import estimate_warnings
 
@@ -456,10 +502,12 @@ def sweep(ctx: Context, tenant_id: str, model_id: str, body: SweepQuery, *, sync
     names, vals, shape = sweep_grid(entry, body)
     out: dict[str, Any] = {"model_id": model_id, "parameters": names, "shape": list(shape), "values": vals.tolist(),
                            "all_parameters": entry.names, "units": _model_units(ctx, tenant_id, model_id, entry)}
-    out.update(sweep_points_json(sweep_points(ctx, entry, vals, frequencies=body.frequencies, n_modes=body.n_modes,
-                                              flutter=body.flutter, progress=progress)))
+    points = sweep_points(ctx, entry, vals, frequencies=body.frequencies, n_modes=body.n_modes, flutter=body.flutter,
+                          progress=progress)
+    out.update(sweep_points_json(points))
     if body.flutter is not None:
-        out["warnings"] = rfa_warnings(entry)
+        unstable = sweep_start_warning(points, body.flutter.flight, out["units"].get("dynamic_pressure"))
+        out["warnings"] = [*([unstable] if unstable else []), *(rfa_warnings(entry) or [])]
     return out
 
 
@@ -471,7 +519,7 @@ def sweep_points(ctx: Context, entry: CachedModel, vals: np.ndarray, *, frequenc
     Each row's answer depends on that row alone, so a sweep split into parts
     (:mod:`app.services.sweep_jobs`) and concatenated equals the sweep in one piece.
     Keys: ``frequency_hz``, ``flagged`` (rows x modes) when frequencies are asked;
-    ``q_F``, ``f_F_hz``, ``mode``, ``q_D`` when flutter is.
+    ``q_F``, ``f_F_hz``, ``mode``, ``q_D`` and ``unstable_at_start`` when flutter is.
     """
     out: dict[str, np.ndarray] = {}
     if frequencies:
@@ -497,7 +545,21 @@ def sweep_points_json(points: dict[str, np.ndarray]) -> dict[str, Any]:
         out["flutter_frequency_hz"] = nan(points["f_F_hz"])
         out["flutter_mode"] = [int(x) if x >= 0 else None for x in points["mode"]]
         out["divergence_dynamic_pressure"] = nan(points["q_D"])
+        if "unstable_at_start" in points:
+            out["unstable_at_start"] = [bool(x) for x in points["unstable_at_start"]]
     return out
+
+
+def sweep_start_warning(points: dict[str, np.ndarray], flight: Flight, q_unit: str | None) -> str | None:
+    """The warning of a sweep with points already unstable at the flight range's low end (None without)."""
+    start = points.get("unstable_at_start")
+    n = 0 if start is None else int(np.count_nonzero(start))
+    if n == 0:
+        return None
+    unit = f" {q_unit}" if q_unit else ""
+    return (f"{n} of {start.size} points are unstable at the low end of the flight range "
+            f"(q = {flight_q_lo(flight):.6g}{unit}; unstable_at_start): their flutter and divergence "
+            "dynamic pressures are only the first crossings inside the range")
 
 
 def _sweep_flutter(entry: CachedModel, fq: FlutterQuery, vals: np.ndarray, progress: Progress | None = None,
@@ -512,6 +574,7 @@ def _sweep_flutter(entry: CachedModel, fq: FlutterQuery, vals: np.ndarray, progr
     w_F = np.full(n, np.nan)
     q_D = np.full(n, np.nan)
     mode = np.full(n, -1)
+    start = np.zeros(n, bool)
     if fq.method == "state_space":
         r = aero.rfa
         try:
@@ -528,7 +591,7 @@ def _sweep_flutter(entry: CachedModel, fq: FlutterQuery, vals: np.ndarray, progr
         except (ValueError, ArithmeticError) as exc:
             raise invalid_numerics(exc, "flutter.flight") from None
         q_F, w_F, q_D = np.asarray(res.q_F), np.asarray(res.omega_F), np.asarray(res.q_D)
-        mode = np.asarray(res.mode)
+        mode, start = np.asarray(res.mode), np.asarray(res.unstable_at_start, dtype=bool)
     else:
         for i in range(n):
             one = FlutterQuery(variation={}, flight=fq.flight, method=fq.method, damping=fq.damping, q_rtol=fq.q_rtol,
@@ -540,10 +603,12 @@ def _sweep_flutter(entry: CachedModel, fq: FlutterQuery, vals: np.ndarray, progr
                 q_F[i], w_F[i], mode[i] = f.q, f.omega, f.mode if f.mode is not None else -1
             if d is not None:
                 q_D[i] = d.q
+            start[i] = bool(r1.unstable_at_start)
             if progress is not None and i % 10 == 0:
                 progress("sweep", 5.0 + 90.0 * i / n)
     return {"q_F": np.asarray(q_F, dtype=float), "f_F_hz": np.asarray(w_F, dtype=float) / (2 * np.pi),
-            "mode": np.asarray(mode, dtype=np.int64), "q_D": np.asarray(q_D, dtype=float)}
+            "mode": np.asarray(mode, dtype=np.int64), "q_D": np.asarray(q_D, dtype=float),
+            "unstable_at_start": np.asarray(start, dtype=bool)}
 
 
 def sweep_csv(result: dict[str, Any]) -> bytes:
@@ -563,6 +628,9 @@ def sweep_csv(result: dict[str, Any]) -> bytes:
         q_tag = f" [{q_unit}]" if q_unit else ""
         cols += [f"flutter_dynamic_pressure{q_tag}", "flutter_frequency_hz", "flutter_mode",
                  f"divergence_dynamic_pressure{q_tag}"]
+    has_start = has_fl and "unstable_at_start" in result
+    if has_start:
+        cols.append("unstable_at_start")
     lines = [",".join(cols)]
     fmt = lambda x: "" if x is None else repr(float(x)) if not isinstance(x, int) else str(x)  # noqa: E731
     for i, row in enumerate(result["values"]):
@@ -572,6 +640,8 @@ def sweep_csv(result: dict[str, Any]) -> bytes:
         if has_fl:
             cells += [fmt(result["flutter_dynamic_pressure"][i]), fmt(result["flutter_frequency_hz"][i]),
                       fmt(result["flutter_mode"][i]), fmt(result["divergence_dynamic_pressure"][i])]
+        if has_start:
+            cells.append("true" if result["unstable_at_start"][i] else "false")
         lines.append(",".join(cells))
     return ("\n".join(lines) + "\n").encode()
 

@@ -140,7 +140,9 @@ def _store(ctx: Context, kind: str, model_id: str, params: dict[str, Any], vals:
                "values": vals.tolist(), "all_parameters": head["all_parameters"], "units": head["units"],
                **stab.sweep_points_json(points)}
         if "q_F" in points:
-            out["warnings"] = head["warnings"]
+            flight = SweepQuery.model_validate(params).flutter.flight
+            unstable = stab.sweep_start_warning(points, flight, (head["units"] or {}).get("dynamic_pressure"))
+            out["warnings"] = [*([unstable] if unstable else []), *(head["warnings"] or [])]
         return out, None
     result = monte_carlo_result(model_id, MonteCarloQuery.model_validate(params), vals, head, points)
     return result, ctx.blobs.put_arrays({"values": vals, **points})
@@ -221,12 +223,14 @@ def monte_carlo_result(model_id: str, mc: MonteCarloQuery, vals: np.ndarray, hea
     """Distribution of q_F and f_F, and the probability of an instability below ``q_limit``.
 
     The instability dynamic pressure of a sample is the lower of its flutter
-    and divergence onsets (no onset in the flight range counts as none).
+    and divergence onsets, or the flight range's low end for a sample already
+    unstable there (no onset in the flight range counts as none).
     """
     from app.numerics.sampling import exceedance, quantiles
 
     q_F, f_F, q_D = points["q_F"], points["f_F_hz"], points["q_D"]
-    q_inst = np.fmin(q_F, q_D)
+    start = np.asarray(points.get("unstable_at_start", np.zeros(q_F.shape, bool)), dtype=bool)
+    q_inst = np.where(start, stab.flight_q_lo(mc.flutter.flight), np.fmin(q_F, q_D))
     out: dict[str, Any] = {
         "model_id": model_id,
         "parameters": head["parameters"],
@@ -238,6 +242,7 @@ def monte_carlo_result(model_id: str, mc: MonteCarloQuery, vals: np.ndarray, hea
         "seed": mc.seed,
         "n_flutter": int(np.isfinite(q_F).sum()),
         "n_divergence": int(np.isfinite(q_D).sum()),
+        "n_unstable_at_start": int(start.sum()),
         "n_stable_in_range": int((~np.isfinite(q_inst)).sum()),
         "flutter_dynamic_pressure": quantiles(q_F),
         "flutter_frequency_hz": quantiles(f_F),
@@ -245,6 +250,10 @@ def monte_carlo_result(model_id: str, mc: MonteCarloQuery, vals: np.ndarray, hea
         "histogram": _histogram(q_inst, mc.histogram_bins),
         "samples_download": "GET /v1/jobs/{job_id}/download?format=csv",
     }
+    unstable = stab.sweep_start_warning(points, mc.flutter.flight, (head["units"] or {}).get("dynamic_pressure"))
+    if unstable:
+        out["warnings"] = [unstable.replace(" points ", " samples ", 1) + "; they count as instabilities at that q",
+                           *(out["warnings"] or [])]
     if mc.q_limit is not None:
         failed = np.isfinite(q_inst) & (q_inst < mc.q_limit)
         out["probability_below_q_limit"] = {"q_limit": mc.q_limit,
@@ -262,13 +271,17 @@ def _histogram(x: np.ndarray, bins: int) -> dict[str, Any]:
 
 
 def monte_carlo_csv(result: dict[str, Any], arrays: dict[str, np.ndarray]) -> bytes:
-    """One row per sample: the variation values, q_F, f_F, flutter mode and q_D (empty: none in range)."""
+    """One row per sample: the variation values, q_F, f_F, flutter mode, q_D (empty: none in range) and whether
+    the sample is unstable at the flight range's low end."""
     q_unit = (result.get("units") or {}).get("dynamic_pressure")
     q = (lambda name: f"{name} [{q_unit}]") if q_unit else (lambda name: name)  # noqa: E731
     cols = list(result["all_parameters"]) + [q("flutter_dynamic_pressure"), "flutter_frequency_hz", "flutter_mode",
-                                             q("divergence_dynamic_pressure")]
+                                             q("divergence_dynamic_pressure"), "unstable_at_start"]
     fl = lambda x: repr(float(x)) if np.isfinite(x) else ""  # noqa: E731
     lines = [",".join(cols)]
-    for row, q, f, m, d in zip(arrays["values"], arrays["q_F"], arrays["f_F_hz"], arrays["mode"], arrays["q_D"]):
-        lines.append(",".join([*(repr(float(v)) for v in row), fl(q), fl(f), str(int(m)) if m >= 0 else "", fl(d)]))
+    start = arrays.get("unstable_at_start", np.zeros(len(arrays["q_F"]), bool))
+    for row, q, f, m, d, u in zip(arrays["values"], arrays["q_F"], arrays["f_F_hz"], arrays["mode"], arrays["q_D"],
+                                  start):
+        lines.append(",".join([*(repr(float(v)) for v in row), fl(q), fl(f), str(int(m)) if m >= 0 else "", fl(d),
+                               "true" if u else "false"]))
     return ("\n".join(lines) + "\n").encode()

@@ -1,0 +1,100 @@
+"""A case already unstable at the low end of the flight range: every stability answer says so.
+
+The example wing's store pitch spring ``k_theta`` joins two DOFs only, so the actual
+stiffness is indefinite exactly when ``k_theta < 0``: the frequency query then reports a
+mode of negative stiffness (a real root ``s = 2 pi |f|`` at rest), which is the reference
+for the flutter answer's root at the range's low end.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from app.cli.stability import render_flutter
+from app.client.results import FlutterResult, Sweep
+from tests.api.test_aero_stability import aero_model  # noqa: F401  (fixture)
+from tests.reliability.test_sweep_fanout import _drain
+
+FLIGHT = {"condition": "matched", "density": 1.225, "V_range": [1.0, 110.0]}
+Q_LO = 0.5 * 1.225 * 1.0**2
+
+
+def test_a_negative_spring_is_unstable_from_the_start_of_the_range(client, aero_model):  # noqa: ANN001, F811
+    _wing, _defn, mid = aero_model
+    freq = client.post(f"/v1/models/{mid}/frequencies", json={"variation": {"k_theta": -5.0}}).json()
+    assert freq["unstable"][0][0] and freq["frequency_hz"][0][0] < 0
+    s_rest = 2 * np.pi * abs(freq["frequency_hz"][0][0])
+    for method in ("state_space", "pk"):
+        r = client.post(f"/v1/models/{mid}/flutter", json={"variation": {"k_theta": -5.0}, "flight": FLIGHT,
+                                                          "method": method})
+        assert r.status_code == 200, r.text
+        body = r.json()
+        (root,) = body["unstable_at_start"]
+        assert root["type"] == "divergence" and root["branch"] == {**root["branch"], "kind": "structural", "mode": 1}
+        assert root["dynamic_pressure"] == pytest.approx(Q_LO, rel=1e-12)
+        # q_lo = 0.61 Pa moves the root of the structure at rest by parts in 1e4 (tolerance 1e-3).
+        assert root["eigenvalue"][0] == pytest.approx(s_rest, rel=1e-3) and root["eigenvalue"][1] == 0.0
+        assert root["damping_ratio"] == pytest.approx(-1.0)
+        assert any("unstable at the low end of the flight range" in w for w in body["warnings"]), body["warnings"]
+        parsed = FlutterResult.from_json(body)
+        assert parsed.unstable_at_start == body["unstable_at_start"]
+        assert "UNSTABLE at the start of the range" in render_flutter(parsed)
+    nominal = client.post(f"/v1/models/{mid}/flutter", json={"flight": FLIGHT}).json()
+    assert nominal["unstable_at_start"] == [] and nominal["flutter"] is not None
+    assert not any("unstable at the low end" in w for w in nominal["warnings"] or [])
+    assert "UNSTABLE" not in render_flutter(FlutterResult.from_json(nominal))
+
+
+def test_a_range_starting_above_the_divergence_reports_it(client, aero_model):  # noqa: ANN001, F811
+    """Fixed V = 80 m/s: divergence at q_D ~ 4042 Pa (the full range's answer); a range from 5000 Pa is unstable
+    at its start on the diverged mode, although its first crossing is a flutter one."""
+    _wing, _defn, mid = aero_model
+    full = client.post(f"/v1/models/{mid}/flutter", json={
+        "flight": {"condition": "nonmatched", "velocity": 80.0, "q_range": [0.0, 8000.0]}}).json()
+    q_D = full["divergence"]["dynamic_pressure"]
+    assert full["unstable_at_start"] == [] and q_D < 5000.0
+    assert not any(c["dynamic_pressure"] < 5000.0 and c["direction"] == "stabilizing" for c in full["crossings"])
+    for method in ("state_space", "pk"):
+        part = client.post(f"/v1/models/{mid}/flutter", json={
+            "method": method, "flight": {"condition": "nonmatched", "velocity": 80.0, "q_range": [5000.0, 8000.0]}})
+        assert part.status_code == 200, part.text
+        body = part.json()
+        assert body["divergence"] is None
+        div = [r for r in body["unstable_at_start"] if r["type"] == "divergence"]
+        assert len(div) == 1 and div[0]["dynamic_pressure"] == 5000.0 and div[0]["eigenvalue"][0] > 0
+        assert div[0]["branch"]["kind"] == "structural"
+        assert div[0]["branch"]["mode"] == full["divergence"]["branch"]["mode"]
+        assert any("unstable at the low end" in w for w in body["warnings"])
+
+
+def test_sweeps_and_monte_carlo_count_the_cases_unstable_at_the_start(client, ctx, aero_model):  # noqa: ANN001, F811
+    wing, _defn, mid = aero_model
+    sw = client.post(f"/v1/models/{mid}/sweeps", json={"parameters": {"k_theta": [-5.0, 470.0]},
+                                                       "flutter": {"flight": FLIGHT}})
+    assert sw.status_code == 200, sw.text
+    assert sw.json()["unstable_at_start"] == [True, False]
+    np.testing.assert_array_equal(Sweep.from_json(sw.json()).unstable_at_start, [True, False])
+    assert any(w.startswith("1 of 2 points are unstable") for w in sw.json()["warnings"]), sw.json()["warnings"]
+
+    q_limit = 3000.0
+    mc = client.post(f"/v1/models/{mid}/monte-carlo", json={
+        "distributions": {"k_theta": {"kind": "normal", "mean": 0.5 * wing.k_theta, "std": 0.6 * wing.k_theta}},
+        "n_samples": 128, "sampling": "random", "seed": 5, "q_limit": q_limit, "flutter": {"flight": FLIGHT}})
+    assert mc.status_code == 202, mc.text
+    _drain(ctx)
+    out = client.get(f"/v1/jobs/{mc.json()['id']}").json()
+    assert out["status"] == "succeeded", out
+    res = out["result"]
+    rows = client.get(f"/v1/jobs/{mc.json()['id']}/download", params={"format": "csv"}).text.strip().splitlines()
+    assert rows[0].split(",")[-1] == "unstable_at_start"
+    k = np.array([float(r.split(",")[0]) for r in rows[1:]])
+    start = np.array([r.split(",")[-1] == "true" for r in rows[1:]])
+    np.testing.assert_array_equal(start, k < 0)  # indefinite stiffness exactly when k_theta < 0
+    assert 0 < res["n_unstable_at_start"] == int(np.sum(k < 0))
+    assert res["instability_dynamic_pressure"]["p1"] == pytest.approx(Q_LO)
+    q_F = np.array([float(r.split(",")[1]) if r.split(",")[1] else np.inf for r in rows[1:]])
+    q_D = np.array([float(r.split(",")[4]) if r.split(",")[4] else np.inf for r in rows[1:]])
+    failed = start | (np.fmin(q_F, q_D) < q_limit)
+    assert res["probability_below_q_limit"]["probability"] == pytest.approx(failed.mean(), abs=1e-12)
+    assert any("samples are unstable at the low end" in w for w in res["warnings"]), res["warnings"]
