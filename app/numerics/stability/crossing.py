@@ -398,7 +398,7 @@ def _start_index(q: np.ndarray, q_lo: float) -> int:
 def _start_roots(sweep, locus, W, q_lo: float) -> tuple[StartRoot, ...]:
     """Roots of the tracked locus in the right half-plane at ``q_lo`` (real part above the round-off
     floor of :func:`_sign_changes`): the case is unstable from the range's low end on.  A complex
-    pair is listed once, by its upper member.  A real root tracked on a lag branch (real roots trade
+    pair is listed once, by its upper member (a pair near ``s = 0`` is of kind divergence, as a crossing there).  A real root tracked on a lag branch (real roots trade
     identities where they crowd) is named by the structural mode its eigenvector's modal part
     matches best (``GM``-weighted, undamped modes of ``GM, GK`` in ascending order)."""
     i = _start_index(locus.q, q_lo)
@@ -408,9 +408,9 @@ def _start_roots(sweep, locus, W, q_lo: float) -> tuple[StartRoot, ...]:
     out = []
     for j in np.flatnonzero(w.real > 1e-9 * max(scale, 1e-300)):
         lam = complex(w[j])
+        if lam.imag < 0:
+            continue  # the matrix is real: the pair's upper member is listed (also for a pair near s = 0)
         kind = _classify(lam, scale)
-        if kind == "flutter" and lam.imag < 0:
-            continue
         br = locus.branches[j]
         mode, branch_kind, omega0 = br.mode, br.kind, float(br.omega0)
         if kind == "divergence" and br.kind == "lag":
