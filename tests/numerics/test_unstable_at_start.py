@@ -116,3 +116,20 @@ def test_sweeps_flag_the_variations_unstable_at_the_start(n_var):
     assert ref.any() and not ref.all(), "the sweep must hold both kinds of variation"
     np.testing.assert_array_equal(res.unstable_at_start, ref)
     assert np.all(res.unstable_at_start[k1 < 0])
+
+
+@pytest.mark.parametrize("flight", [dict(q_range=(0.0, 3.0), V=1.0),
+                                    dict(condition="matched", rho=1.0, V_range=(0.0, 3.0))])
+def test_no_aerodynamic_coupling_keeps_every_root_where_it_is(flight):
+    """Zero Eq. 13 matrices: no root moves with q (none to track), so no crossing; the negative spring's
+    s = -0.01 + sqrt(1.0001) is unstable at the start, single case and sweep alike."""
+    GK = np.stack([np.diag([-1.0, 4.0]), np.diag([1.0, 4.0])])
+    one = flutter_search(_system(0.02 * np.eye(2), GK[0], Z2), **flight)
+    assert one.crossings == ()
+    (r,) = one.unstable_at_start
+    assert r.eigenvalue.real == pytest.approx(-0.01 + np.sqrt(1.0001), rel=1e-12)
+    np.testing.assert_allclose(one.root_locus.roots, np.broadcast_to(one.root_locus.roots[0], one.root_locus.roots.shape))
+    res = flutter_sweep(np.stack([np.eye(2)] * 2), np.stack([0.02 * np.eye(2)] * 2), GK, Z2, Z2, Z2,
+                        np.zeros((2, 0)), np.zeros((0, 2)), np.zeros(0), 1.0, **flight)
+    np.testing.assert_array_equal(res.unstable_at_start, [True, False])
+    assert np.all(np.isnan(res.q_F)) and np.all(res.n_crossings == 0)

@@ -290,11 +290,15 @@ def _locus(sweep: "_Sweep", q_lo: float, q_hi: float, n_points: int, max_points:
         origin = None if origin is None else origin[keep]
         sweep = _Deflated(sweep, drop)
     W_grid = W
-    q, W, P, n_bad, loose = _track(sweep, grid, W_grid, max_points, origin, exact)
-    ridx = _columns(P, keep.size)
-    if not exact and loose.any() and _mixed_names(W, ridx, loose, infos, order, keep):
-        q, W, P, n_bad, _ = _track(sweep, grid, W_grid, max_points, origin, True)
+    if keep.size == 0:
+        # No root moves with q (no aerodynamic coupling): every branch keeps its value at the reference point.
+        q, W, ridx, n_bad = grid, W_grid, np.zeros((grid.size, 0), int), 0
+    else:
+        q, W, P, n_bad, loose = _track(sweep, grid, W_grid, max_points, origin, exact)
         ridx = _columns(P, keep.size)
+        if not exact and loose.any() and _mixed_names(W, ridx, loose, infos, order, keep):
+            q, W, P, n_bad, _ = _track(sweep, grid, W_grid, max_points, origin, True)
+            ridx = _columns(P, keep.size)
     pos = np.full(N, -1)
     pos[keep] = np.arange(keep.size)
     roots = np.empty((q.size, N), complex)
@@ -481,6 +485,8 @@ def _track_batch(bt: _Batch, grid: np.ndarray, W0: np.ndarray, chunk: int = 256)
             if matched:
                 origin = np.take_along_axis(origin, keep, axis=1)
         Nt = w0.shape[1]
+        if Nt == 0:
+            continue  # no root moves with q (no aerodynamic coupling): all keep their values
         names = np.broadcast_to(_branch_names(bt, N), (ne, N))
         if keep is not None:
             names = np.take_along_axis(names, keep, axis=1)
