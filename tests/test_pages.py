@@ -407,6 +407,24 @@ def test_model_page_shows_divergence_where_the_service_finds_it(client, ctx):  #
     assert int(np.argmax(np.abs(chi.T @ GM @ xi))) + 1 == api["divergence"]["branch"]["mode"]
 
 
+def test_query_results_say_when_the_case_is_unstable_from_the_start(client, ctx):  # noqa: ANN001
+    """A negative store spring: the JSON answer's unstable_at_start and its warning are on the page too,
+    and the nominal case's page has neither."""
+    _wing, _defn, mid = _build(client, ctx, aero=True)
+    assert run_once(ctx) == "succeeded"
+    flight = {"condition": "matched", "density": 1.225, "V_range": [1.0, 110.0]}
+    form = {"run": "1", "flight:condition": "matched", "flight:density": "1.225", "flight:V_min": "1",
+            "flight:V_max": "110"}
+    api = client.post(f"/v1/models/{mid}/flutter", json={"variation": {"k_theta": -5.0}, "flight": flight}).json()
+    (root,) = api["unstable_at_start"]
+    d = _Doc(client.get(f"/models/{mid}", params={**form, "k_theta": "-5.0"}).text)
+    assert "Unstable at the start of the range" in d.ids["unstable-at-start"]["text"]
+    assert f"mode {root['branch']['mode']}" in d.ids["unstable-at-start"]["text"]
+    assert "unstable at the low end of the flight range" in d.ids["flutter-warnings"]["text"]
+    nominal = _Doc(client.get(f"/models/{mid}", params={**form, "k_theta": "470.0"}).text)
+    assert "unstable-at-start" not in nominal.ids and "q-flutter" in nominal.ids
+
+
 def test_readme_documents_the_pages():
     from pathlib import Path
 
