@@ -206,8 +206,10 @@ class FrequencyResult(_Out):
     n_cases: int
     n_modes: int
     values: list[list[float]] = Field(..., description="Variation values of each case, (n_cases, n_parameters).")
-    frequency_hz: list[list[float]]
-    omega_rad_s: list[list[float]]
+    frequency_hz: list[list[float]] = Field(
+        ..., description="Natural frequencies; a mode of negative stiffness (an actual structure unstable at rest) "
+                         "is written −√|λ|/2π, negative, and marked in `unstable`.")
+    omega_rad_s: list[list[float]] = Field(..., description="The same in rad/s (−√|λ| for a negative-stiffness mode).")
     error_estimate: list[list[Num]] = Field(..., description="A-posteriori relative residual per mode.")
     flagged: list[list[bool]] = Field(..., description="error above threshold, unknown, or the case is unstable.")
     error_threshold: float
