@@ -12,7 +12,8 @@ from app.services.sweep_jobs import monte_carlo_csv
 
 RESULT = {"all_parameters": ["k_theta"], "values": [[1.0], [2.0]], "frequency_hz": [[3.0, 5.0], [3.1, 5.2]],
           "flutter_dynamic_pressure": [1400.0, None], "flutter_frequency_hz": [27.6, None], "flutter_mode": [4, None],
-          "divergence_dynamic_pressure": [4042.0, 4042.0], "units": {"dynamic_pressure": "Pa", "parameters": {}}}
+          "divergence_dynamic_pressure": [4042.0, 4042.0], "unstable_at_start": [False, True],
+          "units": {"dynamic_pressure": "Pa", "parameters": {}}}
 
 
 def _columns(csv: bytes) -> list[str]:
@@ -25,6 +26,8 @@ def test_sweep_csv_columns_are_the_json_fields():
     assert q_cols == ["flutter_dynamic_pressure", "divergence_dynamic_pressure"]
     fields = set(SweepResult.model_fields)
     assert set(cols) - {"k_theta", "f1_hz", "f2_hz"} <= fields, set(cols) - fields
+    assert cols[-1] == "unstable_at_start"
+    assert [r.split(",")[-1] for r in sweep_csv(RESULT).decode().splitlines()[1:]] == ["false", "true"]
 
 
 def test_monte_carlo_csv_names_q_as_the_sweep_does():
@@ -32,5 +35,5 @@ def test_monte_carlo_csv_names_q_as_the_sweep_does():
               "mode": np.array([4]), "q_D": np.array([np.nan])}
     cols = _columns(monte_carlo_csv(RESULT, arrays))
     assert cols == ["k_theta", "flutter_dynamic_pressure", "flutter_frequency_hz", "flutter_mode",
-                    "divergence_dynamic_pressure"]
+                    "divergence_dynamic_pressure", "unstable_at_start"]
     assert set(cols[1:]) <= set(SweepResult.model_fields)

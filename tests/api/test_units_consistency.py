@@ -118,7 +118,7 @@ def test_flutter_json_and_sweep_csv_carry_the_units(client, si_model):  # noqa: 
     assert csv.status_code == 200, csv.text
     header = csv.text.splitlines()[0].split(",")
     assert header == ["k_theta", "f1_hz", "f2_hz", "flutter_dynamic_pressure [Pa]", "flutter_frequency_hz",
-                      "flutter_mode", "divergence_dynamic_pressure [Pa]"]
+                      "flutter_mode", "divergence_dynamic_pressure [Pa]", "unstable_at_start"]
     first = csv.text.splitlines()[1].split(",")
     assert float(first[3]) == pytest.approx(one.json()["flutter"]["dynamic_pressure"], rel=1e-4)
 
@@ -136,7 +136,7 @@ def test_units_of_an_undeclared_table_come_from_the_structure(client, ctx):  # n
     body = {"parameters": {"k_theta": [wing.k_theta]}, "flutter": {"flight": FLIGHT}, "n_modes": 1, "format": "csv"}
     header = client.post(f"/v1/models/{mid}/sweeps", json=body).text.splitlines()[0]
     assert header == ("k_theta,f1_hz,flutter_dynamic_pressure [N/m²],flutter_frequency_hz,flutter_mode,"
-                      "divergence_dynamic_pressure [N/m²]")
+                      "divergence_dynamic_pressure [N/m²],unstable_at_start")
 
 
 def test_sweep_csv_header_without_a_known_unit() -> None:
