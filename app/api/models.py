@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import orjson
 from typing import Annotated, Any
 
@@ -11,7 +12,7 @@ from app.api.deps import JSON_BODY, IdempotencyKey, get_ctx, get_principal
 from app.api.openapi_docs import content
 from app.api.pagination import Limit, Offset, page
 from app.db.models import Job, Model
-from app.errors import Conflict
+from app.errors import Conflict, InvalidInput
 from app.schemas.models import FrequencyQuery, ModelCreate
 from app.schemas.responses import FrequencyResult, JobKind, JobOut, JobPage, JobStatus, ModelOut, ModelPage, ModelStatus
 from app.schemas.validation import ValidationRequest
@@ -154,7 +155,14 @@ def create_validation(
     check_build_memory(ctx, st.n_dof, n_cmp, st.nnz_mass + st.nnz_stiffness)
     entry = queries.load_reduced(ctx, principal.tenant_id, model_id)
     # The FM solve of the case refuses what the full-order check would (an indefinite actual mass).
-    queries.solve_checked(entry, queries.values_matrix(entry, variation=body.variation), "variation")
+    sol = queries.solve_checked(entry, queries.values_matrix(entry, variation=body.variation), "variation")
+    if sol.unstable.any():
+        # A negative FM eigenvalue bounds the full-order one from above (Rayleigh-Ritz): K is indefinite.
+        modes = [int(j) + 1 for j in np.flatnonzero(sol.unstable[0])]
+        raise InvalidInput(f"the actual structure of this variation has negative stiffness (mode(s) {modes}: "
+                           "unstable at rest), and the direct full-order reference solves positive "
+                           "semi-definite structures only; the frequency answer (negative frequency, "
+                           "'unstable') and the flutter answer ('unstable_at_start') report it", field="variation")
     return enqueue_once(ctx, principal.tenant_id, "validate", model_id, body.model_dump(mode="json"),
                         idempotency_key, f"POST /v1/models/{model_id}/validations", response)
 

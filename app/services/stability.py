@@ -140,7 +140,7 @@ def start_out(r: StartRoot) -> dict[str, Any]:
         "branch": {
             "kind": r.branch_kind,
             "mode": None if r.mode is None else int(r.mode),
-            "frequency_hz_at_q0": float(r.branch_omega0) / (2 * np.pi),
+            "frequency_hz_at_q0": float(r.branch_omega0) / (2 * np.pi) if np.isfinite(r.branch_omega0) else None,
         },
     }
 

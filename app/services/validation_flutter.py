@@ -122,4 +122,7 @@ def validate_flutter(ctx, entry, defn, K, M, rd, vals: np.ndarray, block: dict[s
             entry_out["omega_error_estimate"] = est.get("omega_relative")
             entry_out["flagged"] = est.get("flagged")
         out[kind] = entry_out
+    # Both unstable at the range's low end, or neither: the first crossings above are then not the onset.
+    out["unstable_at_start"] = {"service": [st.start_out(r) for r in res.unstable_at_start],
+                                "direct": [st.start_out(r) for r in ref.unstable_at_start]}
     return out

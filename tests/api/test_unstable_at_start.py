@@ -98,3 +98,26 @@ def test_sweeps_and_monte_carlo_count_the_cases_unstable_at_the_start(client, ct
     failed = start | (np.fmin(q_F, q_D) < q_limit)
     assert res["probability_below_q_limit"]["probability"] == pytest.approx(failed.mean(), abs=1e-12)
     assert any("samples are unstable at the low end" in w for w in res["warnings"]), res["warnings"]
+
+
+
+def test_a_validation_job_compares_the_instability_at_the_start(client, ctx, aero_model):  # noqa: ANN001, F811
+    """Nominal spring: the job's direct reference (p-k on the actual structure's full-order modes) and the service
+    agree that nothing is unstable at the start.  A negative spring makes the actual K indefinite (the FM solve's
+    negative eigenvalue bounds the full-order one from above), which the direct eigensolver cannot take: refused
+    at the request, naming the variation, instead of a job that fails."""
+    from tests.helpers import is_problem
+    from worker.loop import run_once
+
+    _wing, _defn, mid = aero_model
+    r = client.post(f"/v1/models/{mid}/validations", json={"variation": {"k_theta": 470.0}, "n_modes": 5,
+                                                           "flutter": {"flight": FLIGHT}})
+    assert r.status_code == 202, r.text
+    assert run_once(ctx) == "succeeded"
+    job = client.get(f"/v1/jobs/{r.json()['id']}").json()
+    assert job["status"] == "succeeded", job
+    assert job["result"]["flutter"]["unstable_at_start"] == {"service": [], "direct": []}
+    bad = client.post(f"/v1/models/{mid}/validations", json={"variation": {"k_theta": -5.0}, "n_modes": 5,
+                                                             "flutter": {"flight": FLIGHT}})
+    is_problem(bad, 422, "variation")
+    assert "negative stiffness" in bad.json()["detail"] and "[1]" in bad.json()["detail"]
