@@ -83,7 +83,9 @@ class MonteCarloQuery(BaseModel):
     covariance: list[list[float]] | None = Field(
         None, description="Covariance of normal parameters (replaces their std), in the order of 'distributions'.")
     fixed: dict[str, float] = Field(default_factory=dict, description="Other parameters held at these values.")
-    n_samples: int = Field(4096, ge=16, le=MAX_MONTE_CARLO_SAMPLES)
+    n_samples: int = Field(4096, ge=16, le=MAX_MONTE_CARLO_SAMPLES, description=(
+        "Samples drawn; with 'sobol' rounded up to a multiple of the 8 replicates (the result's n_samples "
+        "is the number drawn). A power of two per replicate (e.g. 4096) keeps the Sobol points balanced."))
     sampling: Literal["sobol", "random"] = Field(
         "sobol", description="Scrambled Sobol (8 independent replicates give the interval) or pseudo-random.")
     seed: int = Field(0, ge=0, le=2**63 - 1, description="The same seed gives the same samples.")
