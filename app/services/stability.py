@@ -152,7 +152,7 @@ def start_warning(starts: list[dict[str, Any]], q_unit: str | None) -> str | Non
 
     def name(r: dict[str, Any]) -> str:
         br = r["branch"]
-        who = f"mode {br['mode']}" if br["mode"] is not None else f"a {br['kind']} root"
+        who = f"mode {br['mode']}" if br["mode"] is not None else f"{'an' if br['kind'][0] in 'aeiou' else 'a'} {br['kind']} root"
         what = "a real root" if r["type"] == "divergence" else f"{r['frequency_hz']:.4g} Hz"
         return f"{who} ({what}, Re s = {r['eigenvalue'][0]:+.4g} 1/s)"
 

@@ -195,3 +195,27 @@ def test_closed_loop_divergence_is_named_on_its_structural_branch(client, sectio
     bare = client.post(url, json={"flight": FLIGHT, "loop": "closed", "estimates": False}).json()["divergence"]
     assert "error_estimate" not in bare
     assert bare["branch"] == open_["branch"]
+
+
+def test_a_closed_loop_unstable_from_the_start_of_the_range_says_so(client, section_model):  # noqa: ANN001
+    """Strong positive pitch-rate feedback (gain -100) destabilizes the loop at the lowest speed already: the answer
+    has no destabilizing crossing at all in the range, so without ``unstable_at_start`` it would read as stable.
+    Reference: the closed-loop state-space matrix at the range's low end, whose roots with Re > 0 (upper members)
+    are the listed ones."""
+    _defn, mid = section_model
+    law = {"gain": [[-100.0]]}
+    r = client.post(f"/v1/models/{mid}/flutter", json={"flight": FLIGHT, "loop": "closed", "law": law})
+    assert r.status_code == 200, r.text
+    body = r.json()
+    assert body["flutter"] is None and body["divergence"] is None
+    start = body["unstable_at_start"]
+    q_lo, V_lo = 0.5 * FLIGHT["density"] * FLIGHT["V_range"][0] ** 2, FLIGHT["V_range"][0]
+    assert start and all(s["dynamic_pressure"] == pytest.approx(q_lo) for s in start)
+    A = np.array(client.post(f"/v1/models/{mid}/state-space", json={
+        "dynamic_pressure": q_lo, "velocity": V_lo, "loop": "closed", "law": law}).json()["A"])
+    w = np.linalg.eigvals(A)
+    ref = np.sort_complex(w[(w.real > 1e-9 * np.abs(w).max()) & (w.imag >= 0)])
+    got = np.sort_complex(np.array([complex(*s["eigenvalue"]) for s in start]))
+    np.testing.assert_allclose(got, ref, rtol=1e-8)
+    assert any(w.startswith("the case is unstable at the low end") for w in body["warnings"]), body["warnings"]
+    assert "an actuator root" in body["warnings"][0]
