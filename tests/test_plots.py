@@ -367,6 +367,24 @@ def test_flutter_boundary_nan_and_twin_axis():
     assert {"k / k0", "q_F, psi", "flutter frequency ω_F/2π, Hz", "no flutter in range"} <= set(words)
 
 
+def test_flutter_boundary_marks_points_unstable_at_the_start():
+    """Their in-range crossings are not the boundary: off the q_F line, a marker at their abscissa instead."""
+    p = np.linspace(0.1, 1.0, 8)
+    qF = 1.0 + p**2
+    start = p < 0.3
+    root = svg_root(plots.flutter_boundary_plot(p, qF, q_D=np.full(8, 3.0), parameter_name="k / k0",
+                                                unstable_at_start=start))
+    segs = path_segments(group(root, "q_F"))
+    assert sum(len(sg) for sg in segs) == int((~start).sum())
+    fx, _fy = fit_xy(np.column_stack([p[~start], qF[~start]]), np.vstack(segs))
+    marks = uses_xy(group(root, "unstable-at-start"))
+    np.testing.assert_allclose(np.sort(marks[:, 0]), np.sort(fx(p[start])), atol=TOL_PT)
+    assert "unstable at the range's start" in texts(root)
+    assert not root.findall(".//svg:g[@id='no-flutter']", NS)
+    with pytest.raises(ValueError, match="unstable_at_start"):
+        plots.flutter_boundary_plot(p, qF, parameter_name="p", unstable_at_start=[True])
+
+
 # ---------------------------------------------------------------------------
 # 5. RFA fit
 # ---------------------------------------------------------------------------

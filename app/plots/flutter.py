@@ -52,7 +52,7 @@ def _modes(flutter_mode, n: int) -> np.ndarray | None:
 
 @output_doc("(7.0, 4.8), or (7.0, 7.4) with natural_hz")
 def flutter_boundary_plot(p, q_F, *, parameter_name: str, omega_F_hz=None, q_D=None, flutter_mode=None,
-                          natural_hz=None, reference=None, log_x: bool = False, q_unit: str = "",
+                          natural_hz=None, reference=None, unstable_at_start=None, log_x: bool = False, q_unit: str = "",
                           q_label: str | None = None, title: str | None = None, fmt: str = "svg",
                           figsize=None, dpi: int = DPI) -> bytes:
     """Flutter (and divergence) dynamic pressure and the flutter frequency against a variation parameter.
@@ -88,6 +88,11 @@ def flutter_boundary_plot(p, q_F, *, parameter_name: str, omega_F_hz=None, q_D=N
     reference : tuple, optional
         ``(p_ref, q_F_ref)`` or ``(p_ref, q_F_ref, omega_F_ref_hz)``, e.g.
         direct (full-order) results, drawn as open black markers.
+    unstable_at_start : array_like of bool, shape (n_p,), optional
+        Points already unstable at the searched range's low end: their
+        crossings in the range are not the boundary, so they are left out of
+        the ``q_F``/``q_D`` lines and marked with a red triangle along the
+        bottom instead.
     log_x : bool, optional
         Logarithmic abscissa.
     q_unit : str, optional
@@ -100,7 +105,7 @@ def flutter_boundary_plot(p, q_F, *, parameter_name: str, omega_F_hz=None, q_D=N
     -------
     bytes
         The encoded image.  SVG ids: ``q_F``, ``q_D``, ``omega_F``,
-        ``no-flutter``, ``natural-<j>``, ``reference-q_F``,
+        ``no-flutter``, ``unstable-at-start``, ``natural-<j>``, ``reference-q_F``,
         ``reference-omega_F``.
 
     Examples
@@ -118,6 +123,14 @@ def flutter_boundary_plot(p, q_F, *, parameter_name: str, omega_F_hz=None, q_D=N
     qd = None if q_D is None else _per_point(q_D, "q_D", p.size, "p")
     mode = _modes(flutter_mode, p.size)
     nat = None if natural_hz is None else checks.columns(natural_hz, "natural_hz", p.size)
+    start = np.zeros(p.size, bool)
+    if unstable_at_start is not None:
+        start = np.asarray(unstable_at_start, dtype=bool).reshape(-1)
+        if start.size != p.size:
+            raise ValueError(f"unstable_at_start: expected {p.size} values (one per point of p), got {start.size}")
+        qf = np.where(start, np.nan, qf)
+        qd = None if qd is None else np.where(start, np.nan, qd)
+        wf = None if wf is None else np.where(start, np.nan, wf)
     ref = None
     if reference is not None:
         parts = checks.parts(reference, "reference", (2, 3))
@@ -145,7 +158,12 @@ def flutter_boundary_plot(p, q_F, *, parameter_name: str, omega_F_hz=None, q_D=N
         (h,) = ax.plot(p, qd, color=DIVERGENCE, lw=1.6, ls="-.", marker="D", ms=4,
                        label=quantity("divergence q_D", q_unit), gid="q_D", zorder=3)
         handles.append(h)
-    none = np.isnan(qf) & (np.isnan(qd) if qd is not None else True)
+    none = np.isnan(qf) & (np.isnan(qd) if qd is not None else True) & ~start
+    if np.any(start):
+        (h,) = ax.plot(p[start], np.full(int(start.sum()), 0.03), ls="none", marker="^", ms=7, color=DIVERGENCE,
+                       transform=ax.get_xaxis_transform(), clip_on=False, label="unstable at the range's start",
+                       gid="unstable-at-start", zorder=4)
+        handles.append(h)
     if np.any(none):
         what = "no flutter or divergence in range" if qd is not None else "no flutter in range"
         (h,) = ax.plot(p[none], np.full(int(none.sum()), 0.03), ls="none", marker="x", ms=7, mew=1.4,

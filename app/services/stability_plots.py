@@ -248,6 +248,7 @@ def sweep_plot(result: dict[str, Any], fmt: str) -> bytes:
         if has_fl:
             return plots.flutter_boundary_plot(p, qf, omega_F_hz=_floats(result["flutter_frequency_hz"]), q_D=qd,
                                                flutter_mode=result.get("flutter_mode"), natural_hz=freqs,
+                                               unstable_at_start=result.get("unstable_at_start"),
                                                parameter_name=labels[0], log_x=log_x, q_unit=q_u, fmt=fmt)
         return plots.frequencies_vs_parameter_plot(p, freqs, parameter_name=labels[0], log_x=log_x, fmt=fmt)
     p1 = vals[:, idx[0]].reshape(shape)[:, 0]

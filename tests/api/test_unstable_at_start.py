@@ -75,6 +75,9 @@ def test_sweeps_and_monte_carlo_count_the_cases_unstable_at_the_start(client, ct
     assert sw.status_code == 200, sw.text
     assert sw.json()["unstable_at_start"] == [True, False]
     np.testing.assert_array_equal(Sweep.from_json(sw.json()).unstable_at_start, [True, False])
+    svg = client.post(f"/v1/models/{mid}/sweeps", json={"parameters": {"k_theta": [-5.0, 100.0, 470.0]},
+                                                        "flutter": {"flight": FLIGHT}, "format": "svg"})
+    assert svg.status_code == 200 and 'id="unstable-at-start"' in svg.text
     assert any(w.startswith("1 of 2 points are unstable") for w in sw.json()["warnings"]), sw.json()["warnings"]
 
     q_limit = 3000.0
