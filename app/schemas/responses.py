@@ -279,7 +279,9 @@ class StartRoot(_Out):
         ..., description="'flutter': a complex root (listed once, by the pair's upper member); 'divergence': a real one.")
     dynamic_pressure: float = Field(..., description="q at the range's low end, where the root is unstable.")
     velocity: float
-    eigenvalue: list[float] = Field(..., min_length=2, max_length=2, description="[Re, Im] of the root, rad/s; Re > 0.")
+    eigenvalue: list[float] = Field(..., min_length=2, max_length=2, description=(
+        "[Re, Im] of the root, rad/s; Re > 0 (method 'pk', a real root: the static estimate √−μ of "
+        "GK + q Q(0), without aerodynamic damping)."))
     frequency_hz: float = Field(..., description="|Im s| / 2π (0 for a real root).")
     damping_ratio: Num = Field(..., description="ζ = −Re(s)/|s|: negative.")
     branch: CrossingBranch

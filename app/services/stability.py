@@ -152,7 +152,8 @@ def start_warning(starts: list[dict[str, Any]], q_unit: str | None) -> str | Non
 
     def name(r: dict[str, Any]) -> str:
         br = r["branch"]
-        who = f"mode {br['mode']}" if br["mode"] is not None else f"{'an' if br['kind'][0] in 'aeiou' else 'a'} {br['kind']} root"
+        article = "an" if br["kind"][:1] in ("a", "e", "i", "o", "u") else "a"
+        who = f"mode {br['mode']}" if br["mode"] is not None else f"{article} {br['kind']} root"
         what = "a real root" if r["type"] == "divergence" else f"{r['frequency_hz']:.4g} Hz"
         return f"{who} ({what}, Re s = {r['eigenvalue'][0]:+.4g} 1/s)"
 

@@ -397,10 +397,13 @@ def _start_index(q: np.ndarray, q_lo: float) -> int:
 
 def _start_roots(sweep, locus, W, q_lo: float) -> tuple[StartRoot, ...]:
     """Roots of the tracked locus in the right half-plane at ``q_lo`` (real part above the round-off
-    floor of :func:`_sign_changes`): the case is unstable from the range's low end on.  A complex
-    pair is listed once, by its upper member (a pair near ``s = 0`` is of kind divergence, as a crossing there).  A real root tracked on a lag branch (real roots trade
-    identities where they crowd) is named by the structural mode its eigenvector's modal part
-    matches best (``GM``-weighted, undamped modes of ``GM, GK`` in ascending order)."""
+    floor of :func:`_sign_changes`): the case is unstable from the range's low end on.
+
+    A complex pair is listed once, by its upper member (a pair near ``s = 0`` is of kind divergence,
+    as a crossing there would be).  A real root tracked on a lag branch (real roots trade identities
+    where they crowd) is named by the structural mode its eigenvector's modal part matches best
+    (``GM``-weighted, undamped modes of ``GM, GK`` in ascending order).
+    """
     i = _start_index(locus.q, q_lo)
     w = locus.roots[i]
     q = float(locus.q[i])

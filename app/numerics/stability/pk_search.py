@@ -286,9 +286,13 @@ def _divergence_crossings(pk: _PK, qs, q_lo, q_hi, q_rtol):
 
 
 def _start_roots(pk: _PK, loc: PKLocus) -> tuple[StartRoot, ...]:
-    """Roots unstable at the grid's first point ``q_lo`` (matched: from a small ``V``): p-k roots with ``Re s > 0`` and, statically,
-    real roots of ``s^2 GM + GK + q_lo Q(0)`` (the negative eigenvalues of ``GK + q_lo Q(0)`` on ``GM``),
-    each named by the mode it correlates with most (as the divergence crossings)."""
+    """Roots unstable at the grid's first point ``q_lo`` (matched: from a small ``V``).
+
+    The p-k roots with ``Re s > 0`` there (kind flutter), and statically the real roots
+    ``s = sqrt(-mu)`` of ``s^2 GM + GK + q_lo Q(0)`` for each negative eigenvalue ``mu`` of
+    ``GK + q_lo Q(0)`` on ``GM`` (kind divergence; no aerodynamic damping in ``s``), each named by
+    the mode it correlates with most, as the divergence crossings are.
+    """
     q0, V0 = float(loc.q[0]), float(loc.V[0])
     s0 = loc.s[0]
     scale = float(np.nanmax(np.abs(s0), initial=0.0))
