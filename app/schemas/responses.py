@@ -224,7 +224,8 @@ class FrequencyResult(_Out):
 class CrossingBranch(_Out):
     kind: str = Field(..., description="'structural' (a mode's branch) or 'lag' (an aerodynamic lag root).")
     mode: int | None = Field(..., description="1-based mode number of the branch at q = 0.")
-    frequency_hz_at_q0: Num
+    frequency_hz_at_q0: Num = Field(..., description="The mode's natural frequency at q = 0 (negative, −√|λ|/2π, for a "
+                                                    "mode of negative stiffness, as in the frequency answer).")
 
 
 class CrossingEstimate(_Out):

@@ -145,6 +145,20 @@ def start_out(r: StartRoot) -> dict[str, Any]:
     }
 
 
+def _sign_negative_stiffness(sol, *groups: list[dict[str, Any]]) -> None:  # noqa: ANN001
+    """A structural branch whose mode has negative stiffness starts at -sqrt|lambda| / 2 pi, as the frequency answer
+    writes that mode (Eqs. 19, 23), instead of the 0 the branch identification clips it to."""
+    if sol is None or not np.any(sol.unstable):
+        return
+    omega = np.asarray(sol.omega_a, dtype=float)[0]
+    for recs in groups:
+        for r in recs:
+            br = r["branch"]
+            m = br.get("mode")
+            if br.get("kind") == "structural" and m is not None and 0 < m <= omega.size and omega[m - 1] < 0:
+                br["frequency_hz_at_q0"] = float(omega[m - 1]) / (2 * np.pi)
+
+
 def start_warning(starts: list[dict[str, Any]], q_unit: str | None) -> str | None:
     """The warning of an answer whose case is already unstable at the range's low end (None if it is not)."""
     if not starts:
@@ -303,6 +317,7 @@ def flutter(ctx: Context, tenant_id: str, model_id: str, body: FlutterQuery) -> 
         "units": _model_units(ctx, tenant_id, model_id, entry),
         "warnings": rfa_warnings(entry),
     }
+    _sign_negative_stiffness(keep.get("solution"), out["crossings"], out["spurious"], out["unstable_at_start"])
     unstable = start_warning(out["unstable_at_start"], out["units"].get("dynamic_pressure"))
     if unstable:
         out["warnings"] = [unstable, *(out["warnings"] or [])]

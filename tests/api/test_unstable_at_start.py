@@ -36,6 +36,10 @@ def test_a_negative_spring_is_unstable_from_the_start_of_the_range(client, aero_
         # q_lo = 0.61 Pa moves the root of the structure at rest by parts in 1e4 (tolerance 1e-3).
         assert root["eigenvalue"][0] == pytest.approx(s_rest, rel=1e-3) and root["eigenvalue"][1] == 0.0
         assert root["damping_ratio"] == pytest.approx(-1.0)
+        # The branch starts where the frequency answer puts that mode: at -sqrt|lambda| / 2 pi.
+        assert root["branch"]["frequency_hz_at_q0"] == pytest.approx(freq["frequency_hz"][0][0], rel=1e-9)
+        assert all(c["branch"]["frequency_hz_at_q0"] == pytest.approx(freq["frequency_hz"][0][0], rel=1e-9)
+                   for c in body["crossings"] if c["branch"]["mode"] == 1)
         assert any("unstable at the low end of the flight range" in w for w in body["warnings"]), body["warnings"]
         parsed = FlutterResult.from_json(body)
         assert parsed.unstable_at_start == body["unstable_at_start"]
