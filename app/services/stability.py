@@ -522,8 +522,8 @@ def sweep(ctx: Context, tenant_id: str, model_id: str, body: SweepQuery, *, sync
                           progress=progress)
     out.update(sweep_points_json(points))
     if body.flutter is not None:
-        unstable = sweep_start_warning(points, body.flutter.flight, out["units"].get("dynamic_pressure"))
-        out["warnings"] = [*([unstable] if unstable else []), *(rfa_warnings(entry) or [])]
+        out["warnings"] = with_start_warning(rfa_warnings(entry), points, body.flutter.flight,
+                                             out["units"].get("dynamic_pressure"))
     return out
 
 
@@ -566,16 +566,18 @@ def sweep_points_json(points: dict[str, np.ndarray]) -> dict[str, Any]:
     return out
 
 
-def sweep_start_warning(points: dict[str, np.ndarray], flight: Flight, q_unit: str | None) -> str | None:
-    """The warning of a sweep with points already unstable at the flight range's low end (None without)."""
+def with_start_warning(warnings: list[str] | None, points: dict[str, np.ndarray], flight: Flight,
+                       q_unit: str | None, what: str = "points", then: str = "") -> list[str]:
+    """``warnings`` led by the warning of a sweep (or Monte-Carlo job) whose ``what`` are already unstable at
+    the flight range's low end, when any are; ``then`` ends that warning."""
     start = points.get("unstable_at_start")
     n = 0 if start is None else int(np.count_nonzero(start))
     if n == 0:
-        return None
+        return list(warnings or [])
     unit = f" {q_unit}" if q_unit else ""
-    return (f"{n} of {start.size} points are unstable at the low end of the flight range "
+    return [f"{n} of {start.size} {what} are unstable at the low end of the flight range "
             f"(q = {flight_q_lo(flight):.6g}{unit}; unstable_at_start): their flutter and divergence "
-            "dynamic pressures are only the first crossings inside the range")
+            f"dynamic pressures are only the first crossings inside the range{then}", *(warnings or [])]
 
 
 def _sweep_flutter(entry: CachedModel, fq: FlutterQuery, vals: np.ndarray, progress: Progress | None = None,

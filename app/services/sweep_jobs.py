@@ -56,7 +56,8 @@ def _points(entry: CachedModel, kind: str, params: dict[str, Any]) -> tuple[dict
     if kind == "sweep":
         body = SweepQuery.model_validate(params)
         names, vals, shape = stab.sweep_grid(entry, body)
-        head = {"parameters": names, "shape": list(shape), "all_parameters": entry.names}
+        head = {"parameters": names, "shape": list(shape), "all_parameters": entry.names,
+                "flight": None if body.flutter is None else body.flutter.flight}
         return {"frequencies": body.frequencies, "n_modes": body.n_modes, "flutter": body.flutter}, vals, head
     mc = MonteCarloQuery.model_validate(params)
     vals, samples = monte_carlo_values(entry, mc)
@@ -140,9 +141,8 @@ def _store(ctx: Context, kind: str, model_id: str, params: dict[str, Any], vals:
                "values": vals.tolist(), "all_parameters": head["all_parameters"], "units": head["units"],
                **stab.sweep_points_json(points)}
         if "q_F" in points:
-            flight = SweepQuery.model_validate(params).flutter.flight
-            unstable = stab.sweep_start_warning(points, flight, (head["units"] or {}).get("dynamic_pressure"))
-            out["warnings"] = [*([unstable] if unstable else []), *(head["warnings"] or [])]
+            out["warnings"] = stab.with_start_warning(head["warnings"], points, head["flight"],
+                                                      (head["units"] or {}).get("dynamic_pressure"))
         return out, None
     result = monte_carlo_result(model_id, MonteCarloQuery.model_validate(params), vals, head, points)
     return result, ctx.blobs.put_arrays({"values": vals, **points})
@@ -250,10 +250,9 @@ def monte_carlo_result(model_id: str, mc: MonteCarloQuery, vals: np.ndarray, hea
         "histogram": _histogram(q_inst, mc.histogram_bins),
         "samples_download": "GET /v1/jobs/{job_id}/download?format=csv",
     }
-    unstable = stab.sweep_start_warning(points, mc.flutter.flight, (head["units"] or {}).get("dynamic_pressure"))
-    if unstable:
-        out["warnings"] = [unstable.replace(" points ", " samples ", 1) + "; they count as instabilities at that q",
-                           *(out["warnings"] or [])]
+    out["warnings"] = stab.with_start_warning(out["warnings"], points, mc.flutter.flight,
+                                              (head["units"] or {}).get("dynamic_pressure"), what="samples",
+                                              then="; they count as instabilities at that q")
     if mc.q_limit is not None:
         failed = np.isfinite(q_inst) & (q_inst < mc.q_limit)
         out["probability_below_q_limit"] = {"q_limit": mc.q_limit,

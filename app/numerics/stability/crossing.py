@@ -409,7 +409,7 @@ def _start_roots(sweep, locus, W, q_lo: float) -> tuple[StartRoot, ...]:
     q = float(locus.q[i])
     scale = float(np.abs(W[i]).max(initial=0.0))
     out = []
-    for j in np.flatnonzero(w.real > 1e-9 * max(scale, 1e-300)):
+    for j in np.flatnonzero(w.real > _re_floor(W[i])):
         lam = complex(w[j])
         if lam.imag < 0:
             continue  # the matrix is real: the pair's upper member is listed (also for a pair near s = 0)

@@ -301,8 +301,8 @@ def _structure(nv, roots, grid, q_lo, U, ev, f, d, k_range, at_start) -> dict:
     """Per variation: the crossing structure and the damping margins of one tracked sweep.
 
     ``sig``: the events as ``(branch, destabilizing, divergence, valid)``,
-    sorted, and the branches unstable at ``q_lo`` (``at_start``); ``f, d``: the deciding flutter and divergence events (branch,
-    ``q``, root, ``d Re lambda / dq``, or branch -1) and the lowest ``q`` a
+    sorted, and the branches unstable at ``q_lo`` (``at_start``); ``f, d``:
+    the deciding flutter and divergence events (branch, ``q``, root, ``d Re lambda / dq``, or branch -1) and the lowest ``q`` a
     further candidate of the same kind can have (``next``); ``g``
     (N_var, N): per branch, the largest ``Re lambda / |lambda|`` at the grid
     points in range where the branch and its neighbouring points are stable (how close a branch without a crossing comes to the axis);
