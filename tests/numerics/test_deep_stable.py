@@ -11,6 +11,7 @@ for the guard, a locus of non-interacting 2 x 2 blocks whose roots are known in 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -106,12 +107,14 @@ class _Veering(_FlightPath):
 
 
 def _spy_track(monkeypatch):
-    """Record the ``exact`` flag of every tracking :func:`~app.numerics.stability.tracking._locus` runs."""
+    """Record every tracking :func:`~app.numerics.stability.tracking._locus` runs: its ``exact`` flag, or
+    "named" for the guard's tracking that settles far-stable doubt only among branches of one name."""
     calls = []
     real_track = tracking._track
 
     def spy(*a, **k):
-        calls.append(a[5] if len(a) > 5 else k.get("exact", True))
+        names = a[6] if len(a) > 6 else k.get("names")
+        calls.append("named" if names is not None else (a[5] if len(a) > 5 else k.get("exact", True)))
         return real_track(*a, **k)
 
     monkeypatch.setattr(tracking, "_track", spy)
@@ -124,14 +127,15 @@ def _crossing_modes(locus):
 
 def test_guard_retracks_a_branch_left_uncertain_that_reaches_the_axis(monkeypatch):
     """The far-stable settling gives the veering's crossing line to branch 1; the guard tracks
-    again and names branch 2, as a 401-point exact tracking does.  With the guard off the
-    crossing is given to the wrong branch, so the guard is what keeps the name."""
+    again, settling such doubt only among branches of one name (the veering's are of three
+    modes, so it splits them), and names branch 2, as a 401-point exact tracking does.  With the
+    guard off the crossing is given to the wrong branch, so the guard is what keeps the name."""
     sweep = _Veering()
     fine = tracking._locus(sweep, 0.0, 1.0, 401, 4000, exact=True)[0]
     assert _crossing_modes(fine) == [2]
     calls, real_track = _spy_track(monkeypatch)
     relaxed = tracking._locus(sweep, 0.0, 1.0, 13, 500, exact=False)[0]
-    assert calls == [False, True]
+    assert calls == [False, "named"]
     assert _crossing_modes(relaxed) == [2]
     assert relaxed.unresolved_steps == 0
 
@@ -243,3 +247,72 @@ def test_components_are_scipys_connected_components():
         assert np.unique(got).size == np.unique(ref).size
         assert all(np.unique(ref[got == g]).size == 1 for g in np.unique(got))
         assert np.all(got <= np.arange(n))
+
+
+def test_doubt_among_roots_coincident_at_the_start_is_settled_in_every_tracking():
+    """Roger's lag roots of one value leave s = -0.3 together and fan out into pairs near -88 (the
+    first step of the doublet-lattice example's matched locus, V = 0.02 -> 5.9): their predictions
+    miss by far more than their spread, and they start next to the axis, so they are not far-stable.
+    They coincide at the start, so every assignment gives the same crossings: the group is settled by
+    its optimal assignment in the crossing search and in the exact tracking (``far=False``), with no
+    group labelled uncertain.  Apart by 1e-3 at the start, the same doubt is left to the splitting."""
+    pair = np.array([-88.24 - 0.41j, -88.24 + 0.41j, -88.44 + 0.07j, -88.44 - 0.07j])
+    wb = np.concatenate([pair, [-0.2 + 20.1j]])
+    pred = np.array([-88.486] * 4 + [-0.2 + 20.1j])
+    p = np.arange(5)
+    r = np.array([[2447.0, 2447.0, 437.5, 437.5, 0.0]])
+    st = np.array([[1.8e5, 1.8e5, 1.8e5, 1.8e5, 0.0]])
+    for spread, expect in ((1e-12, True), (1e-3, False)):
+        wa = np.concatenate([-0.3 + spread * np.arange(4), [-0.2 + 20j]])
+        for far in (True, False):
+            ok, newp, doubt = matching._deep_stable(wa[None], wb[None], pred[None], p[None], np.zeros(1, bool),
+                                                    r, st, far=far)
+            assert bool(ok[0]) is expect, (spread, far)
+            if expect:
+                assert sorted(newp[0]) == [0, 1, 2, 3, 4] and newp[0, 4] == 4
+                assert not doubt.any()
+
+
+def _dlm_roger():  # noqa: ANN202
+    """The doublet-lattice example (14 modes, automatic fit: Roger, 6 lag roots once per mode, 112 states)
+    at k_theta = 100 N*m/rad, as the service assembles it (tests/data/dlm_roger_system.npz, SI units)."""
+    from app.numerics.statespace import AeroelasticSystem
+
+    z = np.load(Path(__file__).parents[1] / "data" / "dlm_roger_system.npz", allow_pickle=False)
+    return AeroelasticSystem(*(z[k] for k in ("GM", "GB", "GK", "A0", "A1", "A2", "D", "E", "R")), b=float(z["b"]),
+                             k_range=tuple(z["k_range"]))
+
+
+def test_roger_lag_roots_leaving_zero_together_cost_no_refinement_below_the_range():
+    """Matched flight from V = 20 m/s: the locus is tracked from V = 0.02 (where the branches are
+    named), across which the six Roger lag values leave s = 0 as six crowds of 14 coincident roots.
+    Settling the crowds saves the splitting that chased them towards V = 0: the drawn locus (every
+    step resolved) places at most 40 of its points below 20 m/s (26 of 137; 176 of 287 when it split
+    them, with 4 steps left unresolved), the crossing search at most 20 (11 of 125; 156 of 270), and
+    neither leaves a step unresolved.  The crossings are checked against direct eigenvalues
+    without tracking: the number of roots in the right half-plane at 361 speeds (away from the
+    crossings by 0.05 m/s) equals the count the crossings imply (2 per flutter pair, 1 per divergence)."""
+    from app.numerics.stability import flutter_search, root_locus
+    from app.numerics.stability.stacks import _sweep_from_args
+
+    system = _dlm_roger()
+    kw = {"V_range": (20.0, 200.0), "condition": "matched", "rho": 1.225}
+    locus = root_locus(system, **kw)
+    V = np.broadcast_to(locus.V, locus.q.shape)
+    assert int(np.count_nonzero(V < 20.0)) <= 40
+    assert locus.unresolved_steps == 0
+    res = flutter_search(system, **kw)
+    V = np.broadcast_to(res.root_locus.V, res.root_locus.q.shape)
+    assert int(np.count_nonzero(V < 20.0)) <= 20
+    assert res.root_locus.unresolved_steps == 0
+    events = sorted(res.crossings + res.spurious, key=lambda c: c.V)
+    assert [c.kind for c in events if c.direction == "destabilizing"][:2] == ["flutter", "divergence"]
+    sweep = _sweep_from_args(system, "matched", None, 1.225)
+    Vs = np.linspace(20.0, 200.0, 361)
+    Vs = Vs[np.min(np.abs(Vs[:, None] - np.array([c.V for c in events])[None, :]), axis=1) > 0.05]
+    n_rhp = np.count_nonzero(sweep.eigvals(0.5 * 1.225 * Vs ** 2).real > 0.0, axis=1)
+    start = sum(2 if abs(r.eigenvalue.imag) > 0 else 1 for r in res.unstable_at_start)
+    implied = np.full(Vs.size, start)
+    for c in events:
+        implied += np.where(Vs > c.V, (2 if c.kind == "flutter" else 1) * (1 if c.direction == "destabilizing" else -1), 0)
+    np.testing.assert_array_equal(n_rhp, implied)

@@ -382,7 +382,7 @@ def _components(src: np.ndarray, dst: np.ndarray, n: int) -> np.ndarray:
         lab = new
 
 
-def _deep_stable(wa, wb, pred, p, sign, r, st, names=None):
+def _deep_stable(wa, wb, pred, p, sign, r, st, names=None, far=True):
     """Unclear steps whose doubt lies only among roots far in the stable half-plane, ``E`` rows.
 
     A crossing needs a branch at or right of the imaginary axis.  The roots
@@ -408,6 +408,14 @@ def _deep_stable(wa, wb, pred, p, sign, r, st, names=None):
     the step leaves the branch identities uncertain (:func:`~.tracking._locus`
     re-tracks the locus where such a group mixes names on a branch that
     nears the axis).
+
+    A group whose roots coincide at the step's start (to ``_COINCIDENT``, as
+    Roger's lag roots of one value do near ``V = 0``) is settled too, wherever
+    it lies: its branches pass through one point, so every assignment gives
+    each of them the same start and the same set of ends, and no choice can
+    add, lose or move a crossing; which of the coincident branches continues
+    where has no meaning to lose.  Such groups are not labelled uncertain.
+    ``far=False`` (a locus with every step resolved) settles only these.
     """
     E, N = wa.shape
     ok = np.zeros(E, bool)
@@ -429,16 +437,31 @@ def _deep_stable(wa, wb, pred, p, sign, r, st, names=None):
         bi = np.flatnonzero(bad)
         src = np.concatenate([ar, bi, bi])
         dst = np.concatenate([N + pe, N + Dx[bi].argmin(axis=1), Dx[:, pe[bi]].argmin(axis=0)])
+        # A root two branches share leaves another root no branch was given: it joins the group of
+        # the branch predicted nearest it.  Groups still given more (or fewer) roots than they have
+        # branches are taken together: over all of them the counts agree, as every other group is square.
+        free = np.setdiff1d(ar, pe)
+        if free.size:
+            src, dst = np.concatenate([src, D[:, free].argmin(axis=0)]), np.concatenate([dst, N + free])
         root = _components(src, dst, 2 * N)
+        odd = np.flatnonzero(np.bincount(root[:N], minlength=2 * N) != np.bincount(root[N:], minlength=2 * N))
+        if odd.size:
+            root = np.where(np.isin(root, odd), odd.min(), root)
         pr = pe.copy()
         settled = np.zeros(N, int)
+        same = np.zeros(N, bool)
+        tol = _COINCIDENT * max(float(np.abs(wa[e]).max()), 1e-300)
         for g in np.unique(root[:N][bad]):
             rows, cols = np.flatnonzero(root[:N] == g), np.flatnonzero(root[N:] == g)
-            if rows.size != cols.size or (names is not None and np.ptp(names[e, rows]) > 0):
-                continue
             Dg = D[np.ix_(rows, cols)]
             a, c = linear_sum_assignment(Dg)
             pg = cols[c]
+            if np.abs(wa[e, rows] - wa[e, rows[0]]).max() <= tol:
+                pr[rows[a]] = pg
+                same[rows] = True
+                continue
+            if not far or (names is not None and np.ptp(names[e, rows]) > 0):
+                continue
             # The largest move any assignment within the group implies, or (where the predictions
             # draw the group's paths well) how far its roots stray from them: the worst prediction
             # error of the assignment and of any root to its nearest prediction, with a margin.
@@ -449,9 +472,9 @@ def _deep_stable(wa, wb, pred, p, sign, r, st, names=None):
             if d > 0.0 and right < -d:
                 pr[rows[a]] = pg
                 settled[rows] = settled.max() + 1
-        if not settled.any():
+        if not (settled.any() or same.any()):
             continue
-        left = settled == 0
+        left = (settled == 0) & ~same
         clear = (np.all(np.sort(pr) == ar) and r[e][left].max(initial=0.0) <= thr
                  and np.where(r[e] > _CLOSE, st[e], 0.0)[left].max(initial=0.0) <= _STEP)
         if clear:

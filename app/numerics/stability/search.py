@@ -112,7 +112,8 @@ def find_crossings(system: AeroelasticSystem, q_range=None, *, V_range=None, con
         half-plane (real parts left of minus the largest displacement the
         doubt allows) is settled without splitting: the crossings and their
         branches are the same (a branch left uncertain that reaches the axis
-        makes the whole locus tracked again), except which lag root a
+        makes the locus tracked again, with such doubt settled only among
+        branches of one name, or with every step resolved), except which lag root a
         divergence found on a lag branch left (``branch_omega0``), and the
         returned locus may swap the identities of heavily damped roots where
         they crowd.

@@ -97,12 +97,16 @@ class _Track:
     a step whose doubt lies only among roots far in the stable half-plane is
     settled without splitting (:func:`~.matching._deep_stable`); ``loose``
     labels, per step, the groups of roots among which it leaves the branch
-    identities uncertain (0: certain).
+    identities uncertain (0: certain).  With ``names`` (a code per branch,
+    in the column order of ``W[0]``) only such groups of one name are settled,
+    so no name is guessed; with neither, only doubt among roots that coincide
+    at a step's start is.
     """
 
-    def __init__(self, sweep, q, W, origin=None, exact=True):
+    def __init__(self, sweep, q, W, origin=None, exact=True, names=None):
         self.sweep = sweep
         self.exact = exact
+        self.names = None if names is None else np.asarray(names)
         self.k0 = 0 if origin is None else 1
         if origin is not None:
             q = np.concatenate([[0.0], q])
@@ -181,13 +185,13 @@ class _Track:
             e, pe = e[ok], pe[ok]
             p[e], ratio[e], step[e], perm[e] = pe, 0.0, 0.0, True
         self.loose[i] = 0
-        if not self.exact:
-            u = np.flatnonzero(_unclear(ratio, step, sign, perm) & (nh >= 2))
-            if u.size:
-                ok, pu, doubt = _deep_stable(W[i[u]], W[i[u] + 1], pred[u], p[u], sign[u], det[3][u], det[1][u])
-                u = u[ok]
-                p[u], ratio[u], step[u], perm[u] = pu[ok], 0.0, 0.0, True
-                self.loose[i[u]] = doubt[ok]
+        u = np.flatnonzero(_unclear(ratio, step, sign, perm) & (nh >= 2))
+        if u.size:
+            ok, pu, doubt = _deep_stable(W[i[u]], W[i[u] + 1], pred[u], p[u], sign[u], det[3][u], det[1][u],
+                                         names=self._row_names(i[u]), far=not self.exact)
+            u = u[ok]
+            p[u], ratio[u], step[u], perm[u] = pu[ok], 0.0, 0.0, True
+            self.loose[i[u]] = doubt[ok]
         # A new choice within a settled far-stable group does not propagate: whichever it is, the
         # group's roots stay far-stable, and a mix of names is caught at the end (_mixed_names).
         changed = np.any((p != P[i]) & (self.loose[i] == 0), axis=1) | (perm != self.perm[i])
@@ -195,6 +199,16 @@ class _Track:
         Pinv[i] = np.argsort(p, axis=1)
         self.ratio[i], self.step[i], self.sign[i], self.perm[i] = ratio, step, sign, perm
         return changed
+
+    def _row_names(self, steps):
+        """Name codes of the roots at the points ``steps`` (E, N), through the current assignments; None
+        without names."""
+        if self.names is None:
+            return None
+        ridx = _columns(self.P[:int(steps.max())], self.P.shape[1])[steps]
+        out = np.empty(ridx.shape, dtype=self.names.dtype)
+        np.put_along_axis(out, ridx, np.broadcast_to(self.names, ridx.shape), axis=1)
+        return out
 
     def converge(self, todo, max_pass=8):
         ns = self.P.shape[0]
@@ -236,7 +250,8 @@ class _Track:
         return np.concatenate([first, first + 1, first + 2, first + 3])
 
 
-def _track(sweep: "_Sweep", q_grid: np.ndarray, W: np.ndarray, max_points: int, origin=None, exact=True):
+def _track(sweep: "_Sweep", q_grid: np.ndarray, W: np.ndarray, max_points: int, origin=None, exact=True,
+           names=None):
     """Match the roots along ``q_grid`` (eigenvalues ``W``), splitting unclear steps.
 
     Returns ``q, W, P, n_bad, loose`` without the virtual origin: ``P[i]``
@@ -245,7 +260,7 @@ def _track(sweep: "_Sweep", q_grid: np.ndarray, W: np.ndarray, max_points: int, 
     prediction distance); ``loose[i]`` labels the groups of roots at ``q[i]``
     whose assignment was settled as far-stable (``exact=False``, see :class:`_Track`).
     """
-    tr = _Track(sweep, q_grid, W, origin, exact)
+    tr = _Track(sweep, q_grid, W, origin, exact, names)
     span = float(q_grid[-1] - q_grid[0])
     dq_min = 1e-8 * span
     todo = np.arange(tr.P.shape[0])
@@ -272,8 +287,10 @@ def _locus(sweep: "_Sweep", q_lo: float, q_hi: float, n_points: int, max_points:
     ``exact=False`` (a crossing search): doubt among roots far in the stable half-plane is settled
     without splitting (:class:`_Track`).  Every crossing is found either way; where a branch whose
     identity such a step left uncertain reaches the axis (its crossing is named after it), the
-    locus is tracked again with every step resolved (not for a real root reaching it from among
-    lag roots only: which lag root a divergence left carries no meaning).
+    locus is tracked again from the points already solved, settling such doubt only among branches
+    of one name, and with every step resolved if names still mix (not for a real root reaching it
+    from among lag roots only: which lag root a divergence left carries no meaning).  Doubt among roots that coincide at a
+    step's start is settled in every tracking (:func:`~.matching._deep_stable`).
 
     ``seed_grid`` (see :func:`_seeded_grid`) adds points to the initial grid.
     """
@@ -297,8 +314,14 @@ def _locus(sweep: "_Sweep", q_lo: float, q_hi: float, n_points: int, max_points:
         q, W, P, n_bad, loose = _track(sweep, grid, W_grid, max_points, origin, exact)
         ridx = _columns(P, keep.size)
         if not exact and loose.any() and _mixed_names(W, ridx, loose, infos, order, keep):
-            q, W, P, n_bad, _ = _track(sweep, grid, W_grid, max_points, origin, True)
+            # Again from the points already solved, settling far-stable doubt only among branches of one
+            # name (Roger's repeated lag roots, an actuator's roots): no name is then a guess.  Every
+            # step is resolved only if names moved by a later pass still mix.
+            q, W, P, n_bad, loose = _track(sweep, q, W, max_points, origin, False, _name_codes(infos, order, keep))
             ridx = _columns(P, keep.size)
+            if loose.any() and _mixed_names(W, ridx, loose, infos, order, keep):
+                q, W, P, n_bad, _ = _track(sweep, q, W, max_points, origin, True)
+                ridx = _columns(P, keep.size)
     pos = np.full(N, -1)
     pos[keep] = np.arange(keep.size)
     roots = np.empty((q.size, N), complex)
@@ -335,6 +358,40 @@ def _seeded_grid(grid: np.ndarray, seed, max_points: int) -> np.ndarray:
     return grid if merged.size > max_points else merged
 
 
+#: Relative difference below which two branches' ``q = 0`` frequencies are one (repeated roots).
+_SAME_OMEGA0 = 1e-6
+
+
+def _names(infos, order, keep) -> list:
+    """The name (kind, mode, ``q = 0`` frequency) of the branch in each kept column of the first point.
+
+    Frequencies within ``_SAME_OMEGA0`` of each other (in a chain, per kind and mode) are one: a
+    root repeated once per mode (Roger's lag roots) comes out of the eigensolver with round-off
+    differences, which may fall on either side of any fixed rounding.
+    """
+    pos = np.full(len(order), -1)
+    pos[keep] = np.arange(keep.size)
+    raw = [None] * keep.size
+    for j, c in enumerate(order):
+        if pos[c] >= 0:
+            br = infos[j]
+            raw[pos[c]] = (br.kind, br.mode, float(br.omega0))
+    name = list(raw)
+    by_omega = sorted(range(len(raw)), key=lambda i: (str(raw[i][0]), str(raw[i][1]), raw[i][2]))
+    for a, b in zip(by_omega, by_omega[1:]):
+        (ka, ma, wa), (kb, mb, wb) = raw[a], raw[b]
+        if ka == kb and ma == mb and abs(wb - wa) <= _SAME_OMEGA0 * max(abs(wa), abs(wb)):
+            name[b] = name[a]
+    return name
+
+
+def _name_codes(infos, order, keep) -> np.ndarray:
+    """An integer code per kept column of the first point, equal for branches of one name (:func:`_names`)."""
+    name = _names(infos, order, keep)
+    index: dict = {}
+    return np.array([index.setdefault(n, len(index)) for n in name], dtype=int)
+
+
 def _mixed_names(W, ridx, loose, infos, order, keep) -> bool:
     """Whether a tracked branch that reaches the axis passed a far-stable group (``loose``, see
     :func:`_track`) holding a branch of another name (kind, mode, ``q = 0`` frequency): its
@@ -342,13 +399,7 @@ def _mixed_names(W, ridx, loose, infos, order, keep) -> bool:
     share a name, so settling among them is no guess; nor is settling among lag roots of other
     values for a real root that reaches the axis (a divergence), whose lag root of origin is
     arbitrary (the service names a divergence after the mode of its null vector)."""
-    pos = np.full(len(order), -1)
-    pos[keep] = np.arange(keep.size)
-    name = [None] * keep.size
-    for j, c in enumerate(order):
-        if pos[c] >= 0:
-            br = infos[j]
-            name[pos[c]] = (br.kind, br.mode, float(np.float32(br.omega0)))
+    name = _names(infos, order, keep)
     lab = np.take_along_axis(loose, ridx[:-1], axis=1)  # group of each branch at each step
     fl = 1e-9 * np.maximum(np.abs(W).max(axis=1), 1e-300)
     cols = np.take_along_axis(W, ridx, axis=1)
