@@ -159,3 +159,29 @@ def test_rfa_plot_titles_the_requested_0_based_term(client, aero_model):  # noqa
     _tid, mid, _flight = aero_model
     svg = client.get(f"/v1/models/{mid}/rfa/plot", params={"terms": "0,0;1,2"}).text
     assert "Q[0,0]" in svg and "Q[1,2]" in svg and "Q[1,1]" not in svg
+
+
+def test_root_locus_and_vg_show_the_flight_range_asked(client, ctx, aero_model):  # noqa: ANN001
+    """Matched flight from V = 30 m/s: the branches are tracked (and named) from a tiny q, but the JSON
+    locus and the V-g plot start at the range's low end and stay within it.  The first point's roots
+    are eigenvalues of the Eq. 14 matrix the state-space route returns at q(30 m/s), 30 m/s (to 1e-9
+    of the largest), and the V-g curves are the JSON branches' damping ratios."""
+    tid, mid, _flight = aero_model
+    flight = {"condition": "matched", "density": 1.225, "V_range": [30.0, 110.0]}
+    js = client.post(f"/v1/models/{mid}/root-locus", json={"flight": flight, "include_lags": True}).json()
+    V = np.asarray(js["velocity"])
+    assert V[0] == pytest.approx(30.0, rel=1e-12) and V[-1] == pytest.approx(110.0, rel=1e-12)
+    assert np.all(np.diff(V) > 0)
+    q0 = js["dynamic_pressure"][0]
+    A = np.asarray(client.post(f"/v1/models/{mid}/state-space",
+                               json={"dynamic_pressure": q0, "velocity": 30.0}).json()["A"])
+    want = np.linalg.eigvals(A)
+    got = np.array([complex(b["re"][0], b["im"][0]) for b in js["branches"]])
+    assert got.size >= want.size // 2
+    assert np.abs(got[:, None] - want[None, :]).min(axis=1).max() <= 1e-9 * np.abs(want).max()
+    fig = _plot(lambda: stab.root_locus(ctx, tid, mid, RootLocusQuery(flight=flight, format="svg", plot="vg")))
+    line = [ln for ln in fig.axes[0].lines if ln.get_gid() == "damping-1"][0]
+    np.testing.assert_allclose(line.get_xdata(), V)
+    mode1 = [b for b in js["branches"] if b["kind"] == "structural" and b["mode"] == 1 and b["member"] == "upper"][0]
+    np.testing.assert_allclose(np.asarray(line.get_ydata(), float), np.asarray(mode1["damping_ratio"], float),
+                               equal_nan=True)

@@ -358,7 +358,9 @@ class RootLocusResult(_Out):
 
     model_id: str
     variation: dict[str, float] = Field(..., description="Every variation parameter's value in this case.")
-    dynamic_pressure: list[float] = Field(..., description="q of each point of the branches.")
+    dynamic_pressure: list[float] = Field(
+        ..., description="q of each point of the branches: the flight's range, from its low end (the branches are "
+                         "tracked, and named, from q = 0 or, matched, a tiny q).")
     velocity: list[float] = Field(..., description="V of each point.")
     branches: list[LocusBranch]
     unresolved_steps: int = Field(

@@ -7,6 +7,8 @@ Every query reuses the basic system's single rational approximation
 
 from __future__ import annotations
 
+import dataclasses
+
 import io
 import json
 import math
@@ -337,14 +339,17 @@ def flutter(ctx: Context, tenant_id: str, model_id: str, body: FlutterQuery) -> 
     return out
 
 
-def unresolved_warning(n: int, cap: int | None, entry: CachedModel, body: FlutterQuery) -> str:
+def unresolved_warning(n: int, cap: int | None, entry: CachedModel, body: FlutterQuery, *, locus: bool = False) -> str:
     """Why an answer whose tracking left ``n`` steps ambiguous at its refinement cap ``cap`` may name a
-    crossing after the wrong branch, and what raises the cap."""
-    lowered = cap is not None and cap < query_costs.default_cap(body)
+    crossing after the wrong branch (``locus``, a root-locus answer: may swap two branches), and what
+    raises the cap."""
+    lowered = cap is not None and cap < query_costs.default_cap(body, _N_POINTS_LOCUS if locus else None)
     why = (f", lowered to {cap} grid points to fit FICTUS_MAX_QUERY_FLOPS for {query_costs.states(entry, body.loop, body.law)}"
            " states" if lowered else "")
-    return (f"the root tracking left {n} step(s) ambiguous at its refinement cap{why} (unresolved_steps): the "
-            "crossings are located on the roots, but a crossing there may be named after the wrong branch"
+    then = ("there two roots that meet are joined to their branches by the closest prediction, so which "
+            "continues which branch can be swapped; the roots themselves are exact" if locus else
+            "the crossings are located on the roots, but a crossing there may be named after the wrong branch")
+    return (f"the root tracking left {n} step(s) ambiguous at its refinement cap{why} (unresolved_steps): {then}"
             + ("; fewer flight.n_points or a smaller model leave more room" if lowered else ""))
 
 
@@ -352,16 +357,33 @@ def returned_locus(entry: CachedModel, body: RootLocusQuery, vals: np.ndarray,
                    max_points: int | None = None) -> RootLocus:
     """The tracked locus a root-locus answer or plot shows: the finer ``_N_POINTS_LOCUS`` grid
     unless the flight sets ``n_points`` (the crossing searches start coarser; both locate
-    crossings to ``q_rtol``); ``max_points`` as in :func:`_solve_flutter`."""
+    crossings to ``q_rtol``); ``max_points`` as in :func:`_solve_flutter`.
+
+    The branches are tracked from ``q = 0`` (matched flight: a tiny q), where they are named, but
+    only the flight's own range is shown: the points from its low end (a point of every grid) on.
+    """
     from app.numerics.stability import root_locus as rl
 
     if body.loop == "closed":
-        return _solve_flutter(entry, body, vals, n_points=_N_POINTS_LOCUS, exact_branches=True,
-                              max_points=max_points).root_locus
-    kw = _flight_kwargs(body.flight, _N_POINTS_LOCUS)
-    if max_points is not None:
-        kw["max_points"] = max_points
-    return rl(_system(entry, vals, body.damping), **kw)
+        locus = _solve_flutter(entry, body, vals, n_points=_N_POINTS_LOCUS, exact_branches=True,
+                               max_points=max_points).root_locus
+    else:
+        kw = _flight_kwargs(body.flight, _N_POINTS_LOCUS)
+        if max_points is not None:
+            kw["max_points"] = max_points
+        locus = rl(_system(entry, vals, body.damping), **kw)
+    return in_flight_range(locus, flight_q_lo(body.flight))
+
+
+def in_flight_range(locus: RootLocus, q_lo: float) -> RootLocus:
+    """``locus`` from its point at ``q_lo`` on (the tracking below it only names the branches)."""
+    i = int(np.searchsorted(locus.q, q_lo * (1.0 - 1e-12), side="left"))
+    if i <= 0:
+        return locus
+    V = np.asarray(locus.V)
+    return dataclasses.replace(locus, q=locus.q[i:], V=V[i:] if V.ndim else V, roots=locus.roots[i:])
+
+
 
 
 def root_locus(ctx: Context, tenant_id: str, model_id: str, body: RootLocusQuery) -> dict[str, Any] | bytes:
@@ -374,8 +396,9 @@ def root_locus(ctx: Context, tenant_id: str, model_id: str, body: RootLocusQuery
         from app.services.stability_plots import draw_locus
 
         return draw_locus(ctx, tenant_id, model_id, entry, body, vals, (body.plot,))[body.plot]
+    cap = query_costs.search_limits(ctx, entry, body, _N_POINTS_LOCUS)
     try:
-        locus = returned_locus(entry, body, vals, query_costs.search_limits(ctx, entry, body, _N_POINTS_LOCUS))
+        locus = returned_locus(entry, body, vals, cap)
     except (ValueError, ArithmeticError) as exc:
         raise invalid_numerics(exc, "flight") from None
     # A divergence's real root is often no mode's upper member (the other member of a split pair, or a
@@ -404,7 +427,8 @@ def root_locus(ctx: Context, tenant_id: str, model_id: str, body: RootLocusQuery
         "velocity": np.broadcast_to(locus.V, locus.q.shape).tolist(),
         "branches": branches,
         "unresolved_steps": int(locus.unresolved_steps),
-        "warnings": rfa_warnings(entry),
+        "warnings": rfa_warnings(entry) + ([unresolved_warning(int(locus.unresolved_steps), cap, entry, body, locus=True)]
+                                           if locus.unresolved_steps else []),
     }
 
 

@@ -144,3 +144,13 @@ def test_a_refinement_cap_lowered_by_the_budget_is_said_when_it_leaves_steps_amb
     assert parsed.unresolved_steps == capped["unresolved_steps"] and parsed.warnings == capped["warnings"]
     assert f"warning: {w}" in render_flutter(parsed)
     assert "warning:" not in render_flutter(FlutterResult.from_json(full))
+    # The root-locus answer of the same case says so too (its search starts from 25 points).
+    monkeypatch.setattr(ctx.settings, "max_query_flops", 1e12)
+    locus = client.post(f"/v1/models/{mid}/root-locus", json=body).json()
+    assert locus["unresolved_steps"] == 0 and not locus["warnings"]
+    monkeypatch.setattr(ctx.settings, "max_query_flops", 28.0 * EIG_FLOPS * N**3)
+    capped = client.post(f"/v1/models/{mid}/root-locus", json=body).json()
+    assert capped["unresolved_steps"] > 0
+    (w,) = [w for w in capped["warnings"] if "unresolved_steps" in w]
+    assert f"{capped['unresolved_steps']} step(s) ambiguous" in w and "FICTUS_MAX_QUERY_FLOPS" in w
+    assert "swapped" in w
