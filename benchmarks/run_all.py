@@ -8,7 +8,8 @@ import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-SCRIPTS = ["bench_build.py", "bench_query.py", "bench_rfa.py", "bench_rfa_auto.py", "bench_flutter.py", "bench_stability.py",
+SCRIPTS = ["bench_build.py", "bench_build_memory.py", "bench_build_progress.py", "bench_query.py", "bench_rfa.py",
+           "bench_rfa_auto.py", "bench_flutter.py", "bench_stability.py", "bench_sweep.py", "bench_tracking.py",
            "bench_fm_vs_direct.py", "bench_closed_loop.py", "bench_flutter_trust.py", "bench_dlm.py", "bench_fanout.py"]
 
 if __name__ == "__main__":
