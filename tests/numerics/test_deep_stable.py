@@ -288,7 +288,7 @@ def test_roger_lag_roots_leaving_zero_together_cost_no_refinement_below_the_rang
     named), across which the six Roger lag values leave s = 0 as six crowds of 14 coincident roots.
     Settling the crowds saves the splitting that chased them towards V = 0: the drawn locus (every
     step resolved) places at most 40 of its points below 20 m/s (26 of 137; 176 of 287 when it split
-    them, with 4 steps left unresolved), the crossing search at most 20 (11 of 125; 156 of 270), and
+    them, with 4 steps left unresolved), the crossing search at most 20 (2 of 96; 156 of 270), and
     neither leaves a step unresolved.  The crossings are checked against direct eigenvalues
     without tracking: the number of roots in the right half-plane at 361 speeds (away from the
     crossings by 0.05 m/s) equals the count the crossings imply (2 per flutter pair, 1 per divergence)."""
