@@ -153,6 +153,27 @@ def test_root_locus_window_rays_title_and_units():
     assert _gids(fig, "label-") == ["label-1", "label-2"]
 
 
+def test_root_locus_view_follows_the_oscillatory_roots_not_a_divergence_running_far_right():
+    """A pair that splits on the real axis and whose upper root runs to Re s = +240 (as a divergence
+    does past q_D) beside two oscillatory branches within Re -2 ... +1.2: the view's real extent is
+    that of the oscillatory roots (with the imaginary axis and its 6 % strip), the real root runs off
+    it and a note says so.  With real roots only, they set the view and there is no note."""
+    q = np.linspace(0.0, 2.0, 41)
+    t = q[:, None]
+    osc = (np.array([-0.5, -2.0]) + np.array([0.85, 0.3]) * t) + 1j * (np.array([20.0, 45.0]) - 2.0 * t)
+    real = np.where(q < 1.0, -0.2 + 1j * 6.0 * np.sqrt(np.clip(1.0 - q, 0.0, None)), -0.2 + 240.0 * (q - 1.0))
+    z = np.column_stack([osc, real])
+    fig = _one(lambda: plots.root_locus_plot(q, z, divergence=[1.0 + 0.2 / 240.0]))
+    x_lo, x_hi = fig.axes[0].get_xlim()
+    assert -2.3 < x_lo < -2.0 and 1.2 < x_hi < 1.6
+    assert "beyond the view" in _by_gid(fig, "view-clipped").get_text()
+    only_real = np.column_stack([-1.0 - q, -3.0 + 240.0 * q]).astype(complex)
+    fig = _one(lambda: plots.root_locus_plot(q, only_real))
+    x_lo, x_hi = fig.axes[0].get_xlim()
+    assert x_lo < -3.0 and x_hi > 477.0
+    assert not _gids(fig, "view-clipped")
+
+
 def test_root_locus_labels_near_the_origin_do_not_overlap():
     q = np.linspace(0.0, 1.0, 11)[:, None]
     # Four branches starting within 1 rad/s of each other near the origin, one far.

@@ -71,13 +71,23 @@ def _events(values, name: str, n_parts: int) -> list[tuple]:
 
 
 def _view(z: np.ndarray, extra: np.ndarray, w_max: float | None) -> tuple[float, float, float, float]:
-    """Data bounds (Re lo, Re hi, Im lo, Im hi) of the roots inside ``|Im| <= w_max``, 5 % margins."""
+    """Data bounds (Re lo, Re hi, Im lo, Im hi) of the roots inside ``|Im| <= w_max``, 5 % margins.
+
+    The real extent follows the oscillatory roots (and ``extra``): real roots (a pair split on the
+    axis, a divergence running far into the right half-plane) would otherwise set the scale and
+    squeeze the branches near the imaginary axis; they run off the view instead.  With no
+    oscillatory root, every root sets it.
+    """
     pts = np.concatenate([z.ravel(), extra.ravel()])
     pts = pts[np.isfinite(pts)]
     if w_max is not None:
         inside = pts[np.abs(pts.imag) <= w_max]
         pts = inside if inside.size else np.array([0j, 1j * w_max])
-    x_lo, x_hi = float(pts.real.min()), float(pts.real.max())
+    osc = np.concatenate([z.ravel()[np.isfinite(z.ravel()) & (z.ravel().imag != 0.0)], extra.ravel()])
+    if w_max is not None:
+        osc = osc[np.abs(osc.imag) <= w_max]
+    across = osc if osc.size >= 2 else pts
+    x_lo, x_hi = float(across.real.min()), float(across.real.max())
     y_lo, y_hi = float(pts.imag.min()), float(pts.imag.max())
     if w_max is not None:
         y_hi = min(max(y_hi, 0.0), w_max)
@@ -290,6 +300,11 @@ def root_locus_plot(q, roots, *, branch_labels=None, symbol_every=None, q_marks=
     ax.axhline(0.0, color="0.6", lw=0.7, zorder=1)
     ax.set_xlim(x_lo, x_hi)
     ax.set_ylim(y_lo, y_hi)
+    zs = z * scale
+    inside_y = np.isfinite(zs) & (zs.imag >= y_lo) & (zs.imag <= y_hi)
+    if np.any(inside_y & ((zs.real < x_lo) | (zs.real > x_hi))):
+        ax.text(0.01, 0.01, "roots beyond the view are cut off", transform=ax.transAxes, fontsize=7,
+                color="0.4", ha="left", va="bottom", gid="view-clipped")
     _zeta_rays(ax, zetas, (x_lo, x_hi), (y_lo, y_hi))
     ax.set_xlabel(quantity("Re(s)", unit))
     ax.set_ylabel(quantity("Im(s)", unit))
