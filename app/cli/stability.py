@@ -15,7 +15,7 @@ from app.cli.output import (DEFAULT_TABLE_MODES, Progress, Units, case_text, emi
 
 def _crossing_row(c: Any) -> list[Any]:
     return [c.type, c.direction, c.dynamic_pressure, c.velocity, c.frequency_hz, c.reduced_frequency,
-            c.branch_mode, ",".join(map(str, c.main_participants)) or "-", "" if c.valid else "no"]
+            c.branch_mode, ",".join(map(str, c.main_participants)) or "-", "yes" if c.valid else "no"]
 
 
 def render_flutter(r: Any, units: Units = Units()) -> str:

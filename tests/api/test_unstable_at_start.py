@@ -47,7 +47,11 @@ def test_a_negative_spring_is_unstable_from_the_start_of_the_range(client, aero_
     nominal = client.post(f"/v1/models/{mid}/flutter", json={"flight": FLIGHT}).json()
     assert nominal["unstable_at_start"] == [] and nominal["flutter"] is not None
     assert not any("unstable at the low end" in w for w in nominal["warnings"] or [])
-    assert "UNSTABLE" not in render_flutter(FlutterResult.from_json(nominal))
+    text = render_flutter(FlutterResult.from_json(nominal))
+    assert "UNSTABLE" not in text
+    # The crossings table says of each crossing whether it is valid (inside the table's k range).
+    rows = text.split("crossings\n", 1)[1].splitlines()[2:2 + len(nominal["crossings"])]
+    assert [r.split()[-1] for r in rows] == ["yes" if c["valid"] else "no" for c in nominal["crossings"]]
 
 
 def test_a_range_starting_above_the_divergence_reports_it(client, aero_model):  # noqa: ANN001, F811
