@@ -9,7 +9,8 @@ lag roots leave s = 0 as crowds of 14 coincident roots, which a tracker that
 splits every step it cannot tell apart chases towards V = 0.  For matched
 sea-level flight from 20 and from 0 m/s to 200 m/s and for a non-matched
 sweep at 100 m/s, the crossing search (``flutter_search``) and the drawn locus
-(``root_locus``, every step resolved) are timed on one BLAS thread (best of
+(``root_locus``, every step resolved; and with ``resolve_lags=False``, as the
+service draws it when lag branches are not shown) are timed on one BLAS thread (best of
 ``--reps``); each row gives the points tracked, those below the range's low
 end, the steps left unresolved, the time and its ratio to one
 :func:`numpy.linalg.eigvals` of the 112 x 112 Eq. 14 matrix measured in the
@@ -57,7 +58,8 @@ def main() -> None:
         unit = eigvals_ms(A, reps=100)
         for name, kw in FLIGHTS.items():
             q_lo = kw["q_range"][0] if "q_range" in kw else 0.5 * kw["rho"] * kw["V_range"][0] ** 2
-            for what, fn in (("flutter search", flutter_search), ("root locus", root_locus)):
+            for what, fn in (("flutter search", flutter_search), ("root locus", root_locus),
+                             ("root locus, lags not shown", lambda s, **k: root_locus(s, resolve_lags=False, **k))):
                 best, out = np.inf, None
                 for _ in range(args.reps):
                     t = time.perf_counter()

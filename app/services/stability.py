@@ -371,7 +371,8 @@ def returned_locus(entry: CachedModel, body: RootLocusQuery, vals: np.ndarray,
         kw = _flight_kwargs(body.flight, _N_POINTS_LOCUS)
         if max_points is not None:
             kw["max_points"] = max_points
-        locus = rl(_system(entry, vals, body.damping), **kw)
+        # Lag branches not shown: which of Roger's repeated lag roots continues which is left unresolved.
+        locus = rl(_system(entry, vals, body.damping), resolve_lags=body.include_lags, **kw)
     return in_flight_range(locus, flight_q_lo(body.flight))
 
 

@@ -316,3 +316,28 @@ def test_roger_lag_roots_leaving_zero_together_cost_no_refinement_below_the_rang
     for c in events:
         implied += np.where(Vs > c.V, (2 if c.kind == "flutter" else 1) * (1 if c.direction == "destabilizing" else -1), 0)
     np.testing.assert_array_equal(n_rhp, implied)
+
+
+@pytest.mark.parametrize("kw", [{"V_range": (20.0, 200.0), "condition": "matched", "rho": 1.225},
+                                {"q_range": (0.0, 20000.0), "condition": "nonmatched", "V": 100.0}])
+def test_a_locus_without_its_lag_branches_tracks_the_structural_ones_identically_on_fewer_points(kw):
+    """``resolve_lags=False`` (the service's locus when lag branches are not shown) settles doubt among
+    far-stable branches of one name (Roger's repeated lag roots) without splitting: on the Roger
+    example every structural branch equals the fully resolved locus's at every point the two share
+    (rel 1e-10), both hold the divergence's real root through s = 0, and the grid is at most 0.85 of
+    the full one's size (90 of 137 points matched, 60 of 73 non-matched)."""
+    from app.numerics.stability import flutter_search, root_locus
+
+    system = _dlm_roger()
+    full = root_locus(system, **kw)
+    lean = root_locus(system, resolve_lags=False, **kw)
+    assert lean.unresolved_steps == 0 and lean.q.size <= 0.85 * full.q.size
+    _common, i_f, i_l = np.intersect1d(full.q, lean.q, return_indices=True)
+    assert i_l.size == lean.q.size
+    for j, br in enumerate(full.branches):
+        assert lean.branches[j] == br
+        if br.kind == "structural":
+            np.testing.assert_allclose(lean.roots[i_l, j], full.roots[i_f, j], rtol=1e-10,
+                                       atol=1e-10 * np.abs(full.roots).max())
+    (q_D,) = [c.q for c in flutter_search(system, **kw).crossings if c.kind == "divergence"]
+    assert full.diverging_at(q_D) is not None and lean.diverging_at(q_D) is not None

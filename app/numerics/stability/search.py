@@ -40,7 +40,8 @@ def _single_case(system, q_range, V_range, condition, V, rho, n_points, max_poin
 
 
 def root_locus(system: AeroelasticSystem, q_range=None, *, V_range=None, condition: str = "nonmatched",
-               V=None, rho=None, n_points: int = _N_POINTS_LOCUS, max_points: int | None = None) -> RootLocus:
+               V=None, rho=None, n_points: int = _N_POINTS_LOCUS, max_points: int | None = None,
+               resolve_lags: bool = True) -> RootLocus:
     """Tracked root locus of Eq. 14 over a dynamic-pressure sweep.
 
     Parameters
@@ -64,6 +65,12 @@ def root_locus(system: AeroelasticSystem, q_range=None, *, V_range=None, conditi
         only has to resolve the branches' shape, not the crossings.
     max_points : int, optional
         Cap on grid size after refinement (default ``max(20 n_points, 500)``).
+    resolve_lags : bool, optional
+        Resolve every step (default).  False: doubt among branches of one
+        name far in the stable half-plane (Roger's lag roots, repeated once
+        per mode) is settled without splitting, so which of them continues
+        which carries no meaning; every other branch is tracked as with
+        True (for a locus that does not show the lag branches).
 
     Returns
     -------
@@ -87,7 +94,7 @@ def root_locus(system: AeroelasticSystem, q_range=None, *, V_range=None, conditi
     """
     sweep, q_lo, q_hi, max_points = _single_case(system, q_range, V_range, condition, V, rho, n_points, max_points,
                                                  1e-6)
-    return _locus(sweep, q_lo, q_hi, int(n_points), max_points)[0]
+    return _locus(sweep, q_lo, q_hi, int(n_points), max_points, named=not resolve_lags)[0]
 
 
 def find_crossings(system: AeroelasticSystem, q_range=None, *, V_range=None, condition: str = "nonmatched",

@@ -281,7 +281,7 @@ def _track(sweep: "_Sweep", q_grid: np.ndarray, W: np.ndarray, max_points: int, 
 
 
 def _locus(sweep: "_Sweep", q_lo: float, q_hi: float, n_points: int, max_points: int, exact: bool = True,
-           seed_grid=None):
+           seed_grid=None, named: bool = False):
     """Tracked locus from the reference point to ``q_hi`` plus the raw eigenvalues and branch columns.
 
     ``exact=False`` (a crossing search): doubt among roots far in the stable half-plane is settled
@@ -292,7 +292,9 @@ def _locus(sweep: "_Sweep", q_lo: float, q_hi: float, n_points: int, max_points:
     from among lag roots only: which lag root a divergence left carries no meaning).  Doubt among roots that coincide at a
     step's start is settled in every tracking (:func:`~.matching._deep_stable`).
 
-    ``seed_grid`` (see :func:`_seeded_grid`) adds points to the initial grid.
+    ``seed_grid`` (see :func:`_seeded_grid`) adds points to the initial grid.  ``named`` (with
+    ``exact``): the first tracking settles far-stable doubt among branches of one name already (the
+    members of a structural pair count as two names).
     """
     grid = _seeded_grid(_search_grid(sweep, q_lo, q_hi, n_points), seed_grid, max_points)
     W = sweep.eigvals(grid)
@@ -311,8 +313,16 @@ def _locus(sweep: "_Sweep", q_lo: float, q_hi: float, n_points: int, max_points:
         # No root moves with q (no aerodynamic coupling): every branch keeps its value at the reference point.
         q, W, ridx, n_bad = grid, W_grid, np.zeros((grid.size, 0), int), 0
     else:
-        q, W, P, n_bad, loose = _track(sweep, grid, W_grid, max_points, origin, exact)
-        ridx = _columns(P, keep.size)
+        if exact and named:
+            q, W, P, n_bad, loose = _track(sweep, grid, W_grid, max_points, origin, False,
+                                           _name_codes(infos, order, keep, members=True))
+            ridx = _columns(P, keep.size)
+            if loose.any() and _mixed_names(W, ridx, loose, infos, order, keep):
+                q, W, P, n_bad, _ = _track(sweep, q, W, max_points, origin, True)
+                ridx = _columns(P, keep.size)
+        else:
+            q, W, P, n_bad, loose = _track(sweep, grid, W_grid, max_points, origin, exact)
+            ridx = _columns(P, keep.size)
         if not exact and loose.any() and _mixed_names(W, ridx, loose, infos, order, keep):
             # Again from the points already solved, settling far-stable doubt only among branches of one
             # name (Roger's repeated lag roots, an actuator's roots): no name is then a guess.  Every
@@ -385,9 +395,16 @@ def _names(infos, order, keep) -> list:
     return name
 
 
-def _name_codes(infos, order, keep) -> np.ndarray:
-    """An integer code per kept column of the first point, equal for branches of one name (:func:`_names`)."""
+def _name_codes(infos, order, keep, members: bool = False) -> np.ndarray:
+    """An integer code per kept column of the first point, equal for branches of one name (:func:`_names`);
+    ``members``: the two members of a structural pair apart too (a drawn locus keeps each on its own path)."""
     name = _names(infos, order, keep)
+    if members:
+        pos = np.full(len(order), -1)
+        pos[keep] = np.arange(keep.size)
+        for j, c in enumerate(order):
+            if pos[c] >= 0 and infos[j].kind == "structural":
+                name[pos[c]] = name[pos[c]] + (bool(infos[j].upper),)
     index: dict = {}
     return np.array([index.setdefault(n, len(index)) for n in name], dtype=int)
 
