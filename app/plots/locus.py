@@ -83,7 +83,8 @@ def _view(z: np.ndarray, extra: np.ndarray, w_max: float | None) -> tuple[float,
     if w_max is not None:
         inside = pts[np.abs(pts.imag) <= w_max]
         pts = inside if inside.size else np.array([0j, 1j * w_max])
-    osc = np.concatenate([z.ravel()[np.isfinite(z.ravel()) & (z.ravel().imag != 0.0)], extra.ravel()])
+    zr = z.ravel()
+    osc = np.concatenate([zr[np.isfinite(zr) & (zr.imag != 0.0)], extra.ravel()])
     if w_max is not None:
         osc = osc[np.abs(osc.imag) <= w_max]
     across = osc if osc.size >= 2 else pts

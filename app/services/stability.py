@@ -8,7 +8,6 @@ Every query reuses the basic system's single rational approximation
 from __future__ import annotations
 
 import dataclasses
-
 import io
 import json
 import math
@@ -383,8 +382,6 @@ def in_flight_range(locus: RootLocus, q_lo: float) -> RootLocus:
         return locus
     V = np.asarray(locus.V)
     return dataclasses.replace(locus, q=locus.q[i:], V=V[i:] if V.ndim else V, roots=locus.roots[i:])
-
-
 
 
 def root_locus(ctx: Context, tenant_id: str, model_id: str, body: RootLocusQuery) -> dict[str, Any] | bytes:

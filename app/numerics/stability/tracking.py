@@ -314,24 +314,14 @@ def _locus(sweep: "_Sweep", q_lo: float, q_hi: float, n_points: int, max_points:
         q, W, ridx, n_bad = grid, W_grid, np.zeros((grid.size, 0), int), 0
     else:
         if exact and named:
-            q, W, P, n_bad, loose = _track(sweep, grid, W_grid, max_points, origin, False,
-                                           _name_codes(infos, order, keep, members=True))
-            ridx = _columns(P, keep.size)
-            if loose.any() and _mixed_names(W, ridx, loose, infos, order, keep):
-                q, W, P, n_bad, _ = _track(sweep, q, W, max_points, origin, True)
-                ridx = _columns(P, keep.size)
+            q, W, P, n_bad = _named_track(sweep, grid, W_grid, max_points, origin, infos, order, keep, True)
         else:
             q, W, P, n_bad, loose = _track(sweep, grid, W_grid, max_points, origin, exact)
-            ridx = _columns(P, keep.size)
-        if not exact and loose.any() and _mixed_names(W, ridx, loose, infos, order, keep):
-            # Again from the points already solved, settling far-stable doubt only among branches of one
-            # name (Roger's repeated lag roots, an actuator's roots): no name is then a guess.  Every
-            # step is resolved only if names moved by a later pass still mix.
-            q, W, P, n_bad, loose = _track(sweep, q, W, max_points, origin, False, _name_codes(infos, order, keep))
-            ridx = _columns(P, keep.size)
-            if loose.any() and _mixed_names(W, ridx, loose, infos, order, keep):
-                q, W, P, n_bad, _ = _track(sweep, q, W, max_points, origin, True)
-                ridx = _columns(P, keep.size)
+            if not exact and loose.any() and _mixed_names(W, _columns(P, keep.size), loose, infos, order, keep):
+                # Again from the points already solved, settling far-stable doubt only among branches of
+                # one name (Roger's repeated lag roots, an actuator's roots): no name is then a guess.
+                q, W, P, n_bad = _named_track(sweep, q, W, max_points, origin, infos, order, keep, False)
+        ridx = _columns(P, keep.size)
     pos = np.full(N, -1)
     pos[keep] = np.arange(keep.size)
     roots = np.empty((q.size, N), complex)
@@ -340,6 +330,15 @@ def _locus(sweep: "_Sweep", q_lo: float, q_hi: float, n_points: int, max_points:
     locus = RootLocus(q=q, V=sweep.V(q), roots=roots, branches=tuple(infos), b=sweep.system.b,
                       rho=sweep.rho, unresolved_steps=n_bad)
     return locus, roots, np.broadcast_to(np.arange(N), roots.shape)
+
+
+def _named_track(sweep, q, W, max_points, origin, infos, order, keep, members):  # noqa: ANN001, ANN202
+    """:func:`_track` settling far-stable doubt only among branches of one name (:func:`_name_codes`), and
+    with every step resolved if names moved by a later pass still mix; ``q, W, P, n_bad``."""
+    q, W, P, n_bad, loose = _track(sweep, q, W, max_points, origin, False, _name_codes(infos, order, keep, members))
+    if loose.any() and _mixed_names(W, _columns(P, keep.size), loose, infos, order, keep):
+        q, W, P, n_bad, _ = _track(sweep, q, W, max_points, origin, True)
+    return q, W, P, n_bad
 
 
 def _seeded_grid(grid: np.ndarray, seed, max_points: int) -> np.ndarray:
@@ -372,8 +371,9 @@ def _seeded_grid(grid: np.ndarray, seed, max_points: int) -> np.ndarray:
 _SAME_OMEGA0 = 1e-6
 
 
-def _names(infos, order, keep) -> list:
-    """The name (kind, mode, ``q = 0`` frequency) of the branch in each kept column of the first point.
+def _names(infos, order, keep, members: bool = False) -> list:
+    """The name (kind, mode, ``q = 0`` frequency) of the branch in each kept column of the first point;
+    ``members``: with the member (upper or lower) of a structural pair too.
 
     Frequencies within ``_SAME_OMEGA0`` of each other (in a chain, per kind and mode) are one: a
     root repeated once per mode (Roger's lag roots) comes out of the eigensolver with round-off
@@ -385,28 +385,22 @@ def _names(infos, order, keep) -> list:
     for j, c in enumerate(order):
         if pos[c] >= 0:
             br = infos[j]
-            raw[pos[c]] = (br.kind, br.mode, float(br.omega0))
+            member = (bool(br.upper),) if members and br.kind == "structural" else ()
+            raw[pos[c]] = (br.kind, br.mode, float(br.omega0)) + member
     name = list(raw)
-    by_omega = sorted(range(len(raw)), key=lambda i: (str(raw[i][0]), str(raw[i][1]), raw[i][2]))
+    by_omega = sorted(range(len(raw)), key=lambda i: (str(raw[i][0]), str(raw[i][1]), raw[i][3:], raw[i][2]))
     for a, b in zip(by_omega, by_omega[1:]):
-        (ka, ma, wa), (kb, mb, wb) = raw[a], raw[b]
-        if ka == kb and ma == mb and abs(wb - wa) <= _SAME_OMEGA0 * max(abs(wa), abs(wb)):
+        ra, rb = raw[a], raw[b]
+        if ra[:2] == rb[:2] and ra[3:] == rb[3:] and abs(rb[2] - ra[2]) <= _SAME_OMEGA0 * max(abs(ra[2]), abs(rb[2])):
             name[b] = name[a]
     return name
 
 
 def _name_codes(infos, order, keep, members: bool = False) -> np.ndarray:
-    """An integer code per kept column of the first point, equal for branches of one name (:func:`_names`);
-    ``members``: the two members of a structural pair apart too (a drawn locus keeps each on its own path)."""
-    name = _names(infos, order, keep)
-    if members:
-        pos = np.full(len(order), -1)
-        pos[keep] = np.arange(keep.size)
-        for j, c in enumerate(order):
-            if pos[c] >= 0 and infos[j].kind == "structural":
-                name[pos[c]] = name[pos[c]] + (bool(infos[j].upper),)
+    """An integer code per kept column of the first point, equal for branches of one name (:func:`_names`;
+    ``members``: the two members of a structural pair apart, a drawn locus keeping each on its own path)."""
     index: dict = {}
-    return np.array([index.setdefault(n, len(index)) for n in name], dtype=int)
+    return np.array([index.setdefault(n, len(index)) for n in _names(infos, order, keep, members)], dtype=int)
 
 
 def _mixed_names(W, ridx, loose, infos, order, keep) -> bool:
